@@ -1,0 +1,216 @@
+//! The binary message types. Shapes are flat `Vec`s with explicit dimensions so that the receiver can
+//! check them ([`WireMessage::validate`]) and hand them to torch or MuJoCo without reshaping guesswork.
+
+use serde::{Deserialize, Serialize};
+
+use crate::codec::{MessageKind, WireMessage};
+
+/// Side length of every image observation, in pixels.
+pub const IMAGE_SIZE: usize = 48;
+/// Bytes of one HWC RGB image.
+pub const IMAGE_BYTES: usize = IMAGE_SIZE * IMAGE_SIZE * 3;
+
+const MIB: u64 = 1024 * 1024;
+
+/// Who produced a message: an actor's stable id plus an epoch that grows each time the process restarts,
+/// so the replay server can tell a restarted actor's episodes from stale duplicates.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct ActorId {
+    pub id: String,
+    pub epoch: u32,
+}
+
+/// One episode (or a chunk of one) rolled out by an actor.
+///
+/// With `steps` transitions there are `steps + 1` frames, achieved latents and factor rows: index `t`
+/// is the state before action `t`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Episode {
+    pub actor: ActorId,
+    /// Counts episodes per actor epoch; with `chunk` it identifies this message.
+    pub episode_index: u64,
+    /// Position of this chunk within the episode, and how many chunks the episode has.
+    pub chunk: u32,
+    pub chunks: u32,
+    /// The environment seed the episode was reset with (reproduces it exactly).
+    pub seed: u64,
+    pub task: String,
+    /// Version of the policy weights that chose the actions.
+    pub policy_version: u64,
+    pub steps: u32,
+    pub action_dim: u32,
+    /// |I|: length of the goal and of each achieved latent.
+    pub goal_dim: u32,
+    /// K: number of raw factors per row.
+    pub factor_dim: u32,
+    /// `(steps + 1) x 48 x 48 x 3` RGB bytes.
+    pub frames: Vec<u8>,
+    /// `steps x action_dim`.
+    pub actions: Vec<f32>,
+    /// The goal the policy was conditioned on, normalised to the goal box.
+    pub goal: Vec<f32>,
+    /// `(steps + 1) x goal_dim`: e_I(s_t), normalised.
+    pub achieved: Vec<f32>,
+    /// `(steps + 1) x factor_dim`: true raw factor values (for evaluation only; never a policy input).
+    pub factors: Vec<f32>,
+}
+
+impl WireMessage for Episode {
+    const KIND: MessageKind = MessageKind::Episode;
+    /// A Door episode (101 frames) is about 0.7 MB; this leaves room for longer custom horizons.
+    const MAX_BODY_BYTES: u64 = 32 * MIB;
+
+    fn validate(&self) -> Result<(), String> {
+        let steps = self.steps as usize;
+        let states = steps + 1;
+        if self.chunks == 0 || self.chunk >= self.chunks {
+            return Err(format!("chunk {} of {} does not exist", self.chunk, self.chunks));
+        }
+        check_len("frames", self.frames.len(), states * IMAGE_BYTES)?;
+        check_len("actions", self.actions.len(), steps * self.action_dim as usize)?;
+        check_len("goal", self.goal.len(), self.goal_dim as usize)?;
+        check_len("achieved", self.achieved.len(), states * self.goal_dim as usize)?;
+        check_len("factors", self.factors.len(), states * self.factor_dim as usize)?;
+        check_finite("actions", &self.actions)?;
+        check_finite("goal", &self.goal)?;
+        check_finite("achieved", &self.achieved)?;
+        check_finite("factors", &self.factors)
+    }
+}
+
+/// Which relabelling scheme a batch is drawn with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SampleKind {
+    /// Goals and rewards in the disentangled space e_I (the paper's method).
+    Wsc,
+    /// Goals from the VAE prior, reward in VAE space.
+    Her,
+    /// RIG: VAE prior goals, VAE-space reward.
+    Rig,
+    /// SkewFit: goals from the skewed replay distribution, VAE-space reward.
+    SkewFit,
+}
+
+/// The learner's query to the replay server.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SampleRequest {
+    pub batch_size: u32,
+    pub kind: SampleKind,
+}
+
+impl SampleRequest {
+    /// Larger batches are refused: a reply must stay below [`SampleReply::MAX_BODY_BYTES`].
+    pub const MAX_BATCH: u32 = 4096;
+}
+
+impl WireMessage for SampleRequest {
+    const KIND: MessageKind = MessageKind::SampleRequest;
+    const MAX_BODY_BYTES: u64 = 1024;
+
+    fn validate(&self) -> Result<(), String> {
+        if self.batch_size == 0 || self.batch_size > Self::MAX_BATCH {
+            return Err(format!(
+                "batch size {} outside 1..={}",
+                self.batch_size,
+                Self::MAX_BATCH
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A batch of relabelled transitions `(s, a, s', g, r)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TransitionBatch {
+    pub batch_size: u32,
+    pub action_dim: u32,
+    pub goal_dim: u32,
+    /// `batch_size x 48 x 48 x 3` each.
+    pub observations: Vec<u8>,
+    pub next_observations: Vec<u8>,
+    /// `batch_size x action_dim`.
+    pub actions: Vec<f32>,
+    /// `batch_size x goal_dim`: the (possibly relabelled) goals.
+    pub goals: Vec<f32>,
+    /// `batch_size`: rewards recomputed for the relabelled goals.
+    pub rewards: Vec<f32>,
+    /// Oldest policy version that contributed a transition (for staleness stats).
+    pub oldest_policy_version: u64,
+}
+
+/// The replay server's answer to a [`SampleRequest`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum SampleReply {
+    Batch(TransitionBatch),
+    /// Not enough data yet, or the samples-per-insert limiter says wait; `reason` says which.
+    NotReady { reason: String, stored_transitions: u64 },
+    /// The request itself was refused.
+    Refused { reason: String },
+}
+
+impl WireMessage for SampleReply {
+    const KIND: MessageKind = MessageKind::SampleReply;
+    /// 4096 transitions of two images each is 57 MB.
+    const MAX_BODY_BYTES: u64 = 64 * MIB;
+
+    fn validate(&self) -> Result<(), String> {
+        let SampleReply::Batch(b) = self else { return Ok(()) };
+        let n = b.batch_size as usize;
+        check_len("observations", b.observations.len(), n * IMAGE_BYTES)?;
+        check_len("next_observations", b.next_observations.len(), n * IMAGE_BYTES)?;
+        check_len("actions", b.actions.len(), n * b.action_dim as usize)?;
+        check_len("goals", b.goals.len(), n * b.goal_dim as usize)?;
+        check_len("rewards", b.rewards.len(), n)?;
+        check_finite("rewards", &b.rewards)
+    }
+}
+
+/// One named tensor, row-major.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NamedTensor {
+    pub name: String,
+    pub shape: Vec<u32>,
+    pub data: Vec<f32>,
+}
+
+/// A versioned set of network weights. Receivers keep only the newest version they have seen.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Weights {
+    /// Which network these belong to ("policy", "vae", ...).
+    pub network: String,
+    pub version: u64,
+    pub tensors: Vec<NamedTensor>,
+}
+
+impl WireMessage for Weights {
+    const KIND: MessageKind = MessageKind::Weights;
+    /// The SAC policy is about 1.5 MB and the VAE about 2 MB in f32.
+    const MAX_BODY_BYTES: u64 = 64 * MIB;
+
+    fn validate(&self) -> Result<(), String> {
+        for t in &self.tensors {
+            let elements = t
+                .shape
+                .iter()
+                .try_fold(1usize, |acc, &d| acc.checked_mul(d as usize))
+                .ok_or_else(|| format!("tensor {}: shape {:?} overflows", t.name, t.shape))?;
+            check_len(&format!("tensor {}", t.name), t.data.len(), elements)?;
+            check_finite(&t.name, &t.data)?;
+        }
+        Ok(())
+    }
+}
+
+fn check_len(what: &str, got: usize, expected: usize) -> Result<(), String> {
+    if got != expected {
+        return Err(format!("{what} has {got} elements, the header implies {expected}"));
+    }
+    Ok(())
+}
+
+fn check_finite(what: &str, values: &[f32]) -> Result<(), String> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(format!("{what}[{i}] is {}", values[i])),
+        None => Ok(()),
+    }
+}

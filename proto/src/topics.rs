@@ -1,0 +1,127 @@
+//! Zenoh key builders. Every key lives under `wsc/<run>/`, so two runs on one network never see each
+//! other's traffic, and the run name is checked once here instead of at every call site.
+
+use std::fmt;
+
+/// Why a run name or process id cannot be part of a key.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum KeyError {
+    #[error("{what} is empty")]
+    Empty { what: &'static str },
+    #[error("{what} {value:?} contains {ch:?}; use letters, digits, '-', '_' and '.'")]
+    BadChar { what: &'static str, value: String, ch: char },
+}
+
+/// Process roles, as they appear in stats and liveliness keys.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Actor,
+    Replay,
+    Learner,
+    Monitor,
+}
+
+impl fmt::Display for Role {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Role::Actor => "actor",
+            Role::Replay => "replay",
+            Role::Learner => "learner",
+            Role::Monitor => "monitor",
+        })
+    }
+}
+
+/// The keys of one training run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Topics {
+    prefix: String,
+}
+
+impl Topics {
+    pub fn new(run: &str) -> Result<Self, KeyError> {
+        check_segment("run name", run)?;
+        Ok(Self { prefix: format!("wsc/{run}") })
+    }
+
+    /// `wsc/<run>/episodes/<actor>`.
+    pub fn episodes(&self, actor: &str) -> Result<String, KeyError> {
+        check_segment("actor id", actor)?;
+        Ok(format!("{}/episodes/{actor}", self.prefix))
+    }
+
+    /// `wsc/<run>/episodes/*`: what the replay server subscribes to.
+    pub fn all_episodes(&self) -> String {
+        format!("{}/episodes/*", self.prefix)
+    }
+
+    /// `wsc/<run>/sample`: the replay server's queryable.
+    pub fn sample(&self) -> String {
+        format!("{}/sample", self.prefix)
+    }
+
+    /// `wsc/<run>/weights`.
+    pub fn weights(&self) -> String {
+        format!("{}/weights", self.prefix)
+    }
+
+    /// `wsc/<run>/stats/<role>/<id>`.
+    pub fn stats(&self, role: Role, id: &str) -> Result<String, KeyError> {
+        check_segment("process id", id)?;
+        Ok(format!("{}/stats/{role}/{id}", self.prefix))
+    }
+
+    /// `wsc/<run>/stats/**`: what `wsc monitor` subscribes to.
+    pub fn all_stats(&self) -> String {
+        format!("{}/stats/**", self.prefix)
+    }
+
+    /// `wsc/<run>/alive/<role>/<id>`: liveliness token key.
+    pub fn alive(&self, role: Role, id: &str) -> Result<String, KeyError> {
+        check_segment("process id", id)?;
+        Ok(format!("{}/alive/{role}/{id}", self.prefix))
+    }
+
+    /// `wsc/<run>/alive/**`.
+    pub fn all_alive(&self) -> String {
+        format!("{}/alive/**", self.prefix)
+    }
+}
+
+/// A key segment may not contain zenoh's separators or wildcards (`/ * $ ? #`), so we allow a plain
+/// conservative alphabet and say which character broke it.
+fn check_segment(what: &'static str, value: &str) -> Result<(), KeyError> {
+    if value.is_empty() {
+        return Err(KeyError::Empty { what });
+    }
+    match value.chars().find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))) {
+        Some(ch) => Err(KeyError::BadChar { what, value: value.to_string(), ch }),
+        None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_scoped_by_run() {
+        let t = Topics::new("exp-1").unwrap();
+        assert_eq!(t.episodes("a0").unwrap(), "wsc/exp-1/episodes/a0");
+        assert_eq!(t.all_episodes(), "wsc/exp-1/episodes/*");
+        assert_eq!(t.sample(), "wsc/exp-1/sample");
+        assert_eq!(t.weights(), "wsc/exp-1/weights");
+        assert_eq!(t.stats(Role::Learner, "0").unwrap(), "wsc/exp-1/stats/learner/0");
+        assert_eq!(t.alive(Role::Actor, "a3").unwrap(), "wsc/exp-1/alive/actor/a3");
+    }
+
+    #[test]
+    fn run_names_with_key_syntax_are_refused() {
+        for bad in ["a/b", "a*", "x$y", "q?", "#"] {
+            assert!(matches!(Topics::new(bad), Err(KeyError::BadChar { .. })), "{bad}");
+        }
+        assert_eq!(Topics::new(""), Err(KeyError::Empty { what: "run name" }));
+        let t = Topics::new("r").unwrap();
+        assert!(t.episodes("a/../b").is_err());
+    }
+}
