@@ -1,1 +1,60 @@
-fn main() {}
+//! `wsc`: the user's entry point for the offline phases (task list, datasets) and benchmarks.
+//!
+//! ```text
+//! wsc envs
+//! wsc dataset --env push3 --images 512 --pairs 4096 --out data/push3
+//! wsc bench env --env push1 --steps 2000
+//! ```
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod commands;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "wsc",
+    version,
+    about = "Weakly-Supervised Control: datasets, training and evaluation"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// List the tasks with their factors, default labelled factors and factors of interest I.
+    Envs(commands::envs::Args),
+    /// Render a weakly-labelled dataset: train.npz, eval.npz and preview.png.
+    Dataset(commands::dataset::Args),
+    /// Benchmarks that print their figure next to a baseline run in the same invocation.
+    #[command(subcommand)]
+    Bench(commands::bench::Bench),
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("wsc: error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Envs(args) => commands::envs::run(args),
+        Command::Dataset(args) => commands::dataset::run(args),
+        Command::Bench(bench) => commands::bench::run(bench),
+    }
+}

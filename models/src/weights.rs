@@ -12,7 +12,11 @@ pub enum WeightsError {
     #[error("weights carry {0:?}, which this network does not have")]
     Unexpected(String),
     #[error("variable {name:?} has shape {expected:?} here but {found:?} in the weights")]
-    Shape { name: String, expected: Vec<i64>, found: Vec<u32> },
+    Shape {
+        name: String,
+        expected: Vec<i64>,
+        found: Vec<u32>,
+    },
     #[error("torch: {0}")]
     Torch(#[from] tch::TchError),
 }
@@ -30,7 +34,11 @@ pub fn to_wire(vs: &VarStore, network: &str, version: u64) -> Result<Weights, We
             Ok(NamedTensor { name, shape, data })
         })
         .collect::<Result<_, WeightsError>>()?;
-    Ok(Weights { network: network.to_string(), version, tensors })
+    Ok(Weights {
+        network: network.to_string(),
+        version,
+        tensors,
+    })
 }
 
 /// Overwrites the variables of `vs` with `weights`. The sets of names and every shape must match exactly:
@@ -42,11 +50,20 @@ pub fn load_wire(vs: &VarStore, weights: &Weights) -> Result<(), WeightsError> {
             return Err(WeightsError::Unexpected(t.name.clone()));
         };
         let expected = var.size();
-        if expected.len() != t.shape.len() || expected.iter().zip(&t.shape).any(|(&e, &f)| e != f as i64) {
-            return Err(WeightsError::Shape { name: t.name.clone(), expected, found: t.shape.clone() });
+        if expected.len() != t.shape.len()
+            || expected.iter().zip(&t.shape).any(|(&e, &f)| e != f as i64)
+        {
+            return Err(WeightsError::Shape {
+                name: t.name.clone(),
+                expected,
+                found: t.shape.clone(),
+            });
         }
     }
-    if let Some(missing) = variables.keys().find(|k| !weights.tensors.iter().any(|t| &t.name == *k)) {
+    if let Some(missing) = variables
+        .keys()
+        .find(|k| !weights.tensors.iter().any(|t| &t.name == *k))
+    {
         return Err(WeightsError::Missing(missing.clone()));
     }
     tch::no_grad(|| {
@@ -86,9 +103,17 @@ mod tests {
         let x = Tensor::randn([3, 5], (Kind::Float, Device::Cpu));
         let forward = |vs: &VarStore| {
             let v = vs.variables();
-            x.matmul(&v["fc1.weight"].tr()).relu().matmul(&v["fc2.weight"].tr())
+            x.matmul(&v["fc1.weight"].tr())
+                .relu()
+                .matmul(&v["fc2.weight"].tr())
         };
-        assert!(forward(&source).not_equal_tensor(&forward(&target)).any().int64_value(&[]) == 1);
+        assert!(
+            forward(&source)
+                .not_equal_tensor(&forward(&target))
+                .any()
+                .int64_value(&[])
+                == 1
+        );
 
         let bytes = to_wire(&source, "policy", 9).unwrap().encode();
         let received = Weights::decode(&bytes).unwrap();
@@ -103,14 +128,23 @@ mod tests {
         let mut weights = to_wire(&source, "policy", 1).unwrap();
         weights.tensors[0].shape = vec![1, 1];
         weights.tensors[0].data = vec![0.0];
-        assert!(matches!(load_wire(&net(2), &weights), Err(WeightsError::Shape { .. })));
+        assert!(matches!(
+            load_wire(&net(2), &weights),
+            Err(WeightsError::Shape { .. })
+        ));
 
         let mut weights = to_wire(&source, "policy", 1).unwrap();
         weights.tensors.pop();
-        assert!(matches!(load_wire(&net(2), &weights), Err(WeightsError::Missing(_))));
+        assert!(matches!(
+            load_wire(&net(2), &weights),
+            Err(WeightsError::Missing(_))
+        ));
 
         let mut weights = to_wire(&source, "policy", 1).unwrap();
         weights.tensors[0].name = "nope".into();
-        assert!(matches!(load_wire(&net(2), &weights), Err(WeightsError::Unexpected(_))));
+        assert!(matches!(
+            load_wire(&net(2), &weights),
+            Err(WeightsError::Unexpected(_))
+        ));
     }
 }

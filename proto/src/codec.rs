@@ -63,9 +63,16 @@ pub enum DecodeError {
     #[error("unknown message kind byte {0}")]
     UnknownKind(u8),
     #[error("{found} message received where a {expected} message was expected")]
-    WrongKind { expected: &'static str, found: &'static str },
+    WrongKind {
+        expected: &'static str,
+        found: &'static str,
+    },
     #[error("{kind} message of {len} bytes exceeds the limit of {limit} bytes")]
-    TooLarge { kind: &'static str, len: usize, limit: u64 },
+    TooLarge {
+        kind: &'static str,
+        len: usize,
+        limit: u64,
+    },
     #[error("malformed {kind} body: {reason}")]
     Malformed { kind: &'static str, reason: String },
     #[error("invalid {kind}: {reason}")]
@@ -111,10 +118,14 @@ pub trait WireMessage: Serialize + DeserializeOwned {
         }
         let value: Self = options(Self::MAX_BODY_BYTES)
             .deserialize(body)
-            .map_err(|e| DecodeError::Malformed { kind: Self::KIND.name(), reason: e.to_string() })?;
-        value
-            .validate()
-            .map_err(|reason| DecodeError::Invalid { kind: Self::KIND.name(), reason })?;
+            .map_err(|e| DecodeError::Malformed {
+                kind: Self::KIND.name(),
+                reason: e.to_string(),
+            })?;
+        value.validate().map_err(|reason| DecodeError::Invalid {
+            kind: Self::KIND.name(),
+            reason,
+        })?;
         Ok(value)
     }
 }
@@ -122,7 +133,10 @@ pub trait WireMessage: Serialize + DeserializeOwned {
 /// Validates magic, version and kind; returns the body.
 pub fn check_header(bytes: &[u8], expected: MessageKind) -> Result<&[u8], DecodeError> {
     if bytes.len() < HEADER_LEN {
-        return Err(DecodeError::Truncated { needed: HEADER_LEN, got: bytes.len() });
+        return Err(DecodeError::Truncated {
+            needed: HEADER_LEN,
+            got: bytes.len(),
+        });
     }
     let found: [u8; 4] = [bytes[0], bytes[1], bytes[2], bytes[3]];
     if found != MAGIC {
@@ -130,11 +144,17 @@ pub fn check_header(bytes: &[u8], expected: MessageKind) -> Result<&[u8], Decode
     }
     let received = u16::from_le_bytes([bytes[4], bytes[5]]);
     if received != PROTOCOL_VERSION {
-        return Err(DecodeError::VersionMismatch { received, expected: PROTOCOL_VERSION });
+        return Err(DecodeError::VersionMismatch {
+            received,
+            expected: PROTOCOL_VERSION,
+        });
     }
     let kind = MessageKind::from_byte(bytes[6]).ok_or(DecodeError::UnknownKind(bytes[6]))?;
     if kind != expected {
-        return Err(DecodeError::WrongKind { expected: expected.name(), found: kind.name() });
+        return Err(DecodeError::WrongKind {
+            expected: expected.name(),
+            found: kind.name(),
+        });
     }
     Ok(&bytes[HEADER_LEN..])
 }

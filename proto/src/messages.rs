@@ -64,13 +64,28 @@ impl WireMessage for Episode {
         let steps = self.steps as usize;
         let states = steps + 1;
         if self.chunks == 0 || self.chunk >= self.chunks {
-            return Err(format!("chunk {} of {} does not exist", self.chunk, self.chunks));
+            return Err(format!(
+                "chunk {} of {} does not exist",
+                self.chunk, self.chunks
+            ));
         }
         check_len("frames", self.frames.len(), states * IMAGE_BYTES)?;
-        check_len("actions", self.actions.len(), steps * self.action_dim as usize)?;
+        check_len(
+            "actions",
+            self.actions.len(),
+            steps * self.action_dim as usize,
+        )?;
         check_len("goal", self.goal.len(), self.goal_dim as usize)?;
-        check_len("achieved", self.achieved.len(), states * self.goal_dim as usize)?;
-        check_len("factors", self.factors.len(), states * self.factor_dim as usize)?;
+        check_len(
+            "achieved",
+            self.achieved.len(),
+            states * self.goal_dim as usize,
+        )?;
+        check_len(
+            "factors",
+            self.factors.len(),
+            states * self.factor_dim as usize,
+        )?;
         check_finite("actions", &self.actions)?;
         check_finite("goal", &self.goal)?;
         check_finite("achieved", &self.achieved)?;
@@ -143,9 +158,14 @@ pub struct TransitionBatch {
 pub enum SampleReply {
     Batch(TransitionBatch),
     /// Not enough data yet, or the samples-per-insert limiter says wait; `reason` says which.
-    NotReady { reason: String, stored_transitions: u64 },
+    NotReady {
+        reason: String,
+        stored_transitions: u64,
+    },
     /// The request itself was refused.
-    Refused { reason: String },
+    Refused {
+        reason: String,
+    },
 }
 
 impl WireMessage for SampleReply {
@@ -154,10 +174,16 @@ impl WireMessage for SampleReply {
     const MAX_BODY_BYTES: u64 = 64 * MIB;
 
     fn validate(&self) -> Result<(), String> {
-        let SampleReply::Batch(b) = self else { return Ok(()) };
+        let SampleReply::Batch(b) = self else {
+            return Ok(());
+        };
         let n = b.batch_size as usize;
         check_len("observations", b.observations.len(), n * IMAGE_BYTES)?;
-        check_len("next_observations", b.next_observations.len(), n * IMAGE_BYTES)?;
+        check_len(
+            "next_observations",
+            b.next_observations.len(),
+            n * IMAGE_BYTES,
+        )?;
         check_len("actions", b.actions.len(), n * b.action_dim as usize)?;
         check_len("goals", b.goals.len(), n * b.goal_dim as usize)?;
         check_len("rewards", b.rewards.len(), n)?;
@@ -203,7 +229,9 @@ impl WireMessage for Weights {
 
 fn check_len(what: &str, got: usize, expected: usize) -> Result<(), String> {
     if got != expected {
-        return Err(format!("{what} has {got} elements, the header implies {expected}"));
+        return Err(format!(
+            "{what} has {got} elements, the header implies {expected}"
+        ));
     }
     Ok(())
 }

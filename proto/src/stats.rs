@@ -35,7 +35,9 @@ impl StatsRecord {
                 limit: Self::MAX_BYTES as u64,
             });
         }
-        serde_json::from_slice(bytes)
-            .map_err(|e| crate::DecodeError::Malformed { kind: "stats", reason: e.to_string() })
+        serde_json::from_slice(bytes).map_err(|e| crate::DecodeError::Malformed {
+            kind: "stats",
+            reason: e.to_string(),
+        })
     }
 }

@@ -9,7 +9,11 @@ pub enum KeyError {
     #[error("{what} is empty")]
     Empty { what: &'static str },
     #[error("{what} {value:?} contains {ch:?}; use letters, digits, '-', '_' and '.'")]
-    BadChar { what: &'static str, value: String, ch: char },
+    BadChar {
+        what: &'static str,
+        value: String,
+        ch: char,
+    },
 }
 
 /// Process roles, as they appear in stats and liveliness keys.
@@ -41,7 +45,9 @@ pub struct Topics {
 impl Topics {
     pub fn new(run: &str) -> Result<Self, KeyError> {
         check_segment("run name", run)?;
-        Ok(Self { prefix: format!("wsc/{run}") })
+        Ok(Self {
+            prefix: format!("wsc/{run}"),
+        })
     }
 
     /// `wsc/<run>/episodes/<actor>`.
@@ -94,8 +100,15 @@ fn check_segment(what: &'static str, value: &str) -> Result<(), KeyError> {
     if value.is_empty() {
         return Err(KeyError::Empty { what });
     }
-    match value.chars().find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))) {
-        Some(ch) => Err(KeyError::BadChar { what, value: value.to_string(), ch }),
+    match value
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.')))
+    {
+        Some(ch) => Err(KeyError::BadChar {
+            what,
+            value: value.to_string(),
+            ch,
+        }),
         None => Ok(()),
     }
 }
@@ -111,14 +124,23 @@ mod tests {
         assert_eq!(t.all_episodes(), "wsc/exp-1/episodes/*");
         assert_eq!(t.sample(), "wsc/exp-1/sample");
         assert_eq!(t.weights(), "wsc/exp-1/weights");
-        assert_eq!(t.stats(Role::Learner, "0").unwrap(), "wsc/exp-1/stats/learner/0");
-        assert_eq!(t.alive(Role::Actor, "a3").unwrap(), "wsc/exp-1/alive/actor/a3");
+        assert_eq!(
+            t.stats(Role::Learner, "0").unwrap(),
+            "wsc/exp-1/stats/learner/0"
+        );
+        assert_eq!(
+            t.alive(Role::Actor, "a3").unwrap(),
+            "wsc/exp-1/alive/actor/a3"
+        );
     }
 
     #[test]
     fn run_names_with_key_syntax_are_refused() {
         for bad in ["a/b", "a*", "x$y", "q?", "#"] {
-            assert!(matches!(Topics::new(bad), Err(KeyError::BadChar { .. })), "{bad}");
+            assert!(
+                matches!(Topics::new(bad), Err(KeyError::BadChar { .. })),
+                "{bad}"
+            );
         }
         assert_eq!(Topics::new(""), Err(KeyError::Empty { what: "run name" }));
         let t = Topics::new("r").unwrap();

@@ -7,7 +7,10 @@ use wsc_proto::{DecodeError, WireMessage, PROTOCOL_VERSION};
 fn episode(steps: u32) -> Episode {
     let states = steps as usize + 1;
     Episode {
-        actor: ActorId { id: "actor-0".into(), epoch: 3 },
+        actor: ActorId {
+            id: "actor-0".into(),
+            epoch: 3,
+        },
         episode_index: 7,
         chunk: 0,
         chunks: 1,
@@ -30,7 +33,11 @@ fn weights() -> Weights {
     Weights {
         network: "policy".into(),
         version: 5,
-        tensors: vec![NamedTensor { name: "fc1.weight".into(), shape: vec![2, 3], data: vec![1.0; 6] }],
+        tensors: vec![NamedTensor {
+            name: "fc1.weight".into(),
+            shape: vec![2, 3],
+            data: vec![1.0; 6],
+        }],
     }
 }
 
@@ -39,7 +46,10 @@ fn every_message_type_round_trips() {
     let e = episode(5);
     assert_eq!(Episode::decode(&e.encode()).unwrap(), e);
 
-    let r = SampleRequest { batch_size: 256, kind: SampleKind::SkewFit };
+    let r = SampleRequest {
+        batch_size: 256,
+        kind: SampleKind::SkewFit,
+    };
     assert_eq!(SampleRequest::decode(&r.encode()).unwrap(), r);
 
     let batch = SampleReply::Batch(TransitionBatch {
@@ -54,7 +64,10 @@ fn every_message_type_round_trips() {
         oldest_policy_version: 1,
     });
     assert_eq!(SampleReply::decode(&batch.encode()).unwrap(), batch);
-    let wait = SampleReply::NotReady { reason: "min size".into(), stored_transitions: 10 };
+    let wait = SampleReply::NotReady {
+        reason: "min size".into(),
+        stored_transitions: 10,
+    };
     assert_eq!(SampleReply::decode(&wait.encode()).unwrap(), wait);
 
     let w = weights();
@@ -66,7 +79,10 @@ fn truncated_header_is_reported_with_sizes() {
     let bytes = episode(1).encode();
     assert_eq!(
         Episode::decode(&bytes[..3]),
-        Err(DecodeError::Truncated { needed: HEADER_LEN, got: 3 })
+        Err(DecodeError::Truncated {
+            needed: HEADER_LEN,
+            got: 3
+        })
     );
 }
 
@@ -75,7 +91,9 @@ fn truncated_body_is_malformed_not_a_panic() {
     let bytes = episode(2).encode();
     for cut in [HEADER_LEN, HEADER_LEN + 5, bytes.len() / 2, bytes.len() - 1] {
         match Episode::decode(&bytes[..cut]) {
-            Err(DecodeError::Malformed { kind: "episode", .. }) => {}
+            Err(DecodeError::Malformed {
+                kind: "episode", ..
+            }) => {}
             other => panic!("cut at {cut}: {other:?}"),
         }
     }
@@ -87,18 +105,30 @@ fn absurd_length_field_is_refused_without_allocating() {
     let mut bytes = episode(1).encode();
     bytes[HEADER_LEN..HEADER_LEN + 8].copy_from_slice(&(u64::MAX / 2).to_le_bytes());
     // Were the length trusted, this would try to allocate 2^62 bytes and abort the test process.
-    assert!(matches!(Episode::decode(&bytes), Err(DecodeError::Malformed { kind: "episode", .. })));
+    assert!(matches!(
+        Episode::decode(&bytes),
+        Err(DecodeError::Malformed {
+            kind: "episode",
+            ..
+        })
+    ));
     // The same on a vector field: frames' length prefix claims a petabyte.
     let e = episode(1);
     let mut bytes = e.encode();
     let frames_at = find_len_prefix(&bytes, e.frames.len() as u64);
     bytes[frames_at..frames_at + 8].copy_from_slice(&(1u64 << 50).to_le_bytes());
-    assert!(matches!(Episode::decode(&bytes), Err(DecodeError::Malformed { .. })));
+    assert!(matches!(
+        Episode::decode(&bytes),
+        Err(DecodeError::Malformed { .. })
+    ));
 }
 
 fn find_len_prefix(bytes: &[u8], len: u64) -> usize {
     let needle = len.to_le_bytes();
-    bytes.windows(8).position(|w| w == needle).expect("length prefix present")
+    bytes
+        .windows(8)
+        .position(|w| w == needle)
+        .expect("length prefix present")
 }
 
 #[test]
@@ -108,44 +138,78 @@ fn other_protocol_version_names_both_versions() {
     let err = Weights::decode(&bytes).unwrap_err();
     assert_eq!(
         err,
-        DecodeError::VersionMismatch { received: PROTOCOL_VERSION + 1, expected: PROTOCOL_VERSION }
+        DecodeError::VersionMismatch {
+            received: PROTOCOL_VERSION + 1,
+            expected: PROTOCOL_VERSION
+        }
     );
     assert_eq!(
         err.to_string(),
-        format!("protocol version {} received, {} expected", PROTOCOL_VERSION + 1, PROTOCOL_VERSION)
+        format!(
+            "protocol version {} received, {} expected",
+            PROTOCOL_VERSION + 1,
+            PROTOCOL_VERSION
+        )
     );
 }
 
 #[test]
 fn foreign_bytes_and_wrong_kinds_are_told_apart() {
-    assert!(matches!(Episode::decode(b"hello world"), Err(DecodeError::BadMagic { .. })));
+    assert!(matches!(
+        Episode::decode(b"hello world"),
+        Err(DecodeError::BadMagic { .. })
+    ));
     let bytes = weights().encode();
     assert_eq!(
         Episode::decode(&bytes),
-        Err(DecodeError::WrongKind { expected: "episode", found: "weights" })
+        Err(DecodeError::WrongKind {
+            expected: "episode",
+            found: "weights"
+        })
     );
     let mut unknown = bytes.clone();
     unknown[6] = 200;
-    assert_eq!(Weights::decode(&unknown), Err(DecodeError::UnknownKind(200)));
-    assert_eq!(check_header(&bytes, MessageKind::Weights).unwrap().len(), bytes.len() - HEADER_LEN);
+    assert_eq!(
+        Weights::decode(&unknown),
+        Err(DecodeError::UnknownKind(200))
+    );
+    assert_eq!(
+        check_header(&bytes, MessageKind::Weights).unwrap().len(),
+        bytes.len() - HEADER_LEN
+    );
     assert_eq!(&bytes[..4], &MAGIC);
 }
 
 #[test]
 fn oversized_body_is_refused_before_decoding() {
-    let mut bytes = SampleRequest { batch_size: 1, kind: SampleKind::Wsc }.encode();
+    let mut bytes = SampleRequest {
+        batch_size: 1,
+        kind: SampleKind::Wsc,
+    }
+    .encode();
     bytes.resize(HEADER_LEN + 2048, 0);
     assert_eq!(
         SampleRequest::decode(&bytes),
-        Err(DecodeError::TooLarge { kind: "sample request", len: 2048, limit: 1024 })
+        Err(DecodeError::TooLarge {
+            kind: "sample request",
+            len: 2048,
+            limit: 1024
+        })
     );
 }
 
 #[test]
 fn trailing_garbage_is_malformed() {
-    let mut bytes = SampleRequest { batch_size: 1, kind: SampleKind::Wsc }.encode();
+    let mut bytes = SampleRequest {
+        batch_size: 1,
+        kind: SampleKind::Wsc,
+    }
+    .encode();
     bytes.push(0);
-    assert!(matches!(SampleRequest::decode(&bytes), Err(DecodeError::Malformed { .. })));
+    assert!(matches!(
+        SampleRequest::decode(&bytes),
+        Err(DecodeError::Malformed { .. })
+    ));
 }
 
 #[test]
@@ -153,17 +217,32 @@ fn inconsistent_shapes_are_invalid() {
     let mut e = episode(3);
     e.frames.pop();
     match Episode::decode(&e.encode()) {
-        Err(DecodeError::Invalid { kind: "episode", reason }) => assert!(reason.contains("frames"), "{reason}"),
+        Err(DecodeError::Invalid {
+            kind: "episode",
+            reason,
+        }) => assert!(reason.contains("frames"), "{reason}"),
         other => panic!("{other:?}"),
     }
     let mut e = episode(3);
     e.actions[1] = f32::NAN;
-    assert!(matches!(Episode::decode(&e.encode()), Err(DecodeError::Invalid { .. })));
-    let zero = SampleRequest { batch_size: 0, kind: SampleKind::Wsc };
-    assert!(matches!(SampleRequest::decode(&zero.encode()), Err(DecodeError::Invalid { .. })));
+    assert!(matches!(
+        Episode::decode(&e.encode()),
+        Err(DecodeError::Invalid { .. })
+    ));
+    let zero = SampleRequest {
+        batch_size: 0,
+        kind: SampleKind::Wsc,
+    };
+    assert!(matches!(
+        SampleRequest::decode(&zero.encode()),
+        Err(DecodeError::Invalid { .. })
+    ));
     let mut w = weights();
     w.tensors[0].shape = vec![u32::MAX, u32::MAX, u32::MAX];
-    assert!(matches!(Weights::decode(&w.encode()), Err(DecodeError::Invalid { .. })));
+    assert!(matches!(
+        Weights::decode(&w.encode()),
+        Err(DecodeError::Invalid { .. })
+    ));
 }
 
 #[test]

@@ -1,0 +1,82 @@
+//! `wsc dataset`: render a weakly-labelled dataset.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use wsc_envs::dataset::{self, DatasetConfig, Phase};
+use wsc_envs::Task;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Task name (see `wsc envs`).
+    #[arg(long)]
+    env: String,
+    /// Images in each of the train and eval sets [default: the paper's M for the task, 256 or 512].
+    #[arg(long)]
+    images: Option<usize>,
+    /// Rank pairs per set.
+    #[arg(long, default_value_t = 4096)]
+    pairs: usize,
+    /// Probability of flipping each stored training label (simulated labeller error; eval stays clean).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// Seed for factor sampling, pairs and noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let task = Task::by_name(&args.env)?;
+    let config = DatasetConfig {
+        task,
+        images: args.images.unwrap_or_else(|| task.default_images()),
+        pairs: args.pairs,
+        noise: args.noise,
+        seed: args.seed,
+    };
+    config.validate()?;
+    let bar = ProgressBar::new((2 * config.images) as u64).with_style(
+        ProgressStyle::with_template(
+            "{msg:>14} [{bar:40}] {pos}/{len} images ({per_sec}, eta {eta})",
+        )
+        .context("progress bar template")?
+        .progress_chars("=> "),
+    );
+    bar.set_message(format!("{} train", task.name));
+    let m = config.images as u64;
+    let summary = dataset::generate(&config, &args.out, |phase, done, _| match phase {
+        Phase::Train => bar.set_position(done as u64),
+        Phase::Eval => {
+            bar.set_message(format!("{} eval", task.name));
+            bar.set_position(m + done as u64);
+        }
+        Phase::Writing => bar.set_message("writing"),
+    })
+    .with_context(|| {
+        format!(
+            "generating the {} dataset in {}",
+            task.name,
+            args.out.display()
+        )
+    })?;
+    bar.finish_and_clear();
+    println!(
+        "wrote {} and {} ({} images, {} pairs each; {} training labels flipped) and {}",
+        summary.train.display(),
+        summary.eval.display(),
+        config.images,
+        config.pairs,
+        summary.flipped_labels,
+        summary.preview.display()
+    );
+    println!(
+        "largest settling correction of a factor: {:.4}",
+        summary.max_correction
+    );
+    Ok(ExitCode::SUCCESS)
+}
