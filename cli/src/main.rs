@@ -35,6 +35,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    wsc_envs::render_threads::prefer_synchronous_rasteriser();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),

@@ -8,7 +8,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::sampling;
-use crate::scene::{self, HandBox, IMAGE_SIZE};
+use crate::scene::{self, IMAGE_SIZE};
 use crate::task::{
     Family, Task, DEFAULT_LIGHT, DEFAULT_OBJECT_COLOR, DEFAULT_TABLE_COLOR, LIGHT_RANGE,
     OBJECT_COLORS, TABLE_COLORS,
@@ -19,7 +19,7 @@ use crate::EnvError;
 pub const ACTION_SCALE: f64 = 0.02;
 /// Physics steps run after staging a scene with [`Env::set_factors`], so contacts settle before the
 /// achieved factors are read back.
-pub const SETTLE_SUBSTEPS: usize = 25;
+pub const SETTLE_SUBSTEPS: usize = 10;
 
 /// What the agent (or a dataset) sees after a reset or a step.
 #[derive(Debug, Clone, PartialEq)]
@@ -31,6 +31,15 @@ pub struct Observation {
     /// True goal distance in raw units when a goal is set: l2 over the factors of interest
     /// (puck xy or object yz in metres, |angle difference| in radians for Door).
     pub goal_distance: Option<f32>,
+}
+
+/// See [`Env::physics_state`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct PhysicsState {
+    pub qpos: Vec<f64>,
+    pub qvel: Vec<f64>,
+    pub mocap_pos: [f64; 3],
+    pub ctrl: Vec<f64>,
 }
 
 /// Per-episode appearance: light level and colour indices.
@@ -47,7 +56,7 @@ struct Layout {
     hand_body: usize,
     /// qpos addresses of the hand's x, y, z slide joints (absent axes are fixed).
     hand_qpos: [Option<usize>; 3],
-    /// (body id, qpos address of the free joint) per puck.
+    /// (body id, qpos address of the x slide joint; y follows it) per puck.
     pucks: Vec<(usize, usize)>,
     object: Option<(usize, usize)>,
     finger_qpos: Option<[usize; 2]>,
@@ -143,10 +152,7 @@ impl Env {
             Family::Push { pucks } => {
                 self.place_hand([0.0, 0.55, scene::PUSH_HAND_Z]);
                 for (i, p) in scene::push_reset_pucks(pucks).into_iter().enumerate() {
-                    self.place_free_body(
-                        self.layout.pucks[i].1,
-                        [p[0], p[1], scene::PUCK_HALF_HEIGHT],
-                    );
+                    self.place_puck(i, p);
                 }
             }
             Family::Pickup => {
@@ -211,7 +217,9 @@ impl Env {
         for _ in 0..self.task.substeps() {
             self.data.step();
         }
-        self.data.forward();
+        // mj_step leaves positions one integration behind the state; the image and the factors need
+        // only positions, so kinematics (not a full mj_forward) brings them up to date.
+        self.data.kinematics();
         self.check_stable()?;
         self.observe()
     }
@@ -238,8 +246,7 @@ impl Env {
             Family::Push { pucks } => {
                 self.place_hand([f[0], f[1], scene::PUSH_HAND_Z]);
                 for i in 0..pucks {
-                    let at = [f[2 + 2 * i], f[3 + 2 * i], scene::PUCK_HALF_HEIGHT];
-                    self.place_free_body(self.layout.pucks[i].1, at);
+                    self.place_puck(i, [f[2 + 2 * i], f[3 + 2 * i]]);
                 }
             }
             Family::Pickup => {
@@ -315,6 +322,17 @@ impl Env {
         f
     }
 
+    /// The raw simulator state (qpos, qvel, mocap target, controls), so another simulator loading the
+    /// same MJCF (the Python benchmark baseline, say) can start from exactly this state.
+    pub fn physics_state(&self) -> PhysicsState {
+        PhysicsState {
+            qpos: self.data.qpos().to_vec(),
+            qvel: self.data.qvel().to_vec(),
+            mocap_pos: self.mocap,
+            ctrl: self.data.ctrl().to_vec(),
+        }
+    }
+
     /// Renders the current state from the `view` camera.
     pub fn render(&mut self) -> Result<Vec<u8>, EnvError> {
         self.renderer
@@ -385,16 +403,8 @@ impl Env {
         self.factor_names.len() - usize::from(self.task.lights) - 2 * usize::from(self.task.colors)
     }
 
-    fn hand_box(&self) -> HandBox {
-        match self.task.family {
-            Family::Push { .. } => scene::PUSH_HAND_BOX,
-            Family::Pickup => scene::PICKUP_HAND_BOX,
-            Family::Door => scene::DOOR_HAND_BOX,
-        }
-    }
-
     fn set_mocap(&mut self, target: [f64; 3]) {
-        let b = self.hand_box();
+        let b = scene::hand_box(self.task);
         let ranges = [b.0, b.1, b.2];
         self.mocap = std::array::from_fn(|i| target[i].clamp(ranges[i][0], ranges[i][1]));
         self.data.mocap_pos_mut()[0] = self.mocap;
@@ -410,6 +420,11 @@ impl Env {
                 qpos[*adr] = target[axis];
             }
         }
+    }
+
+    fn place_puck(&mut self, puck: usize, xy: [f64; 2]) {
+        let adr = self.layout.pucks[puck].1;
+        self.data.qpos_mut()[adr..adr + 2].copy_from_slice(&xy);
     }
 
     fn place_free_body(&mut self, qpos_adr: usize, at: [f64; 3]) {
@@ -514,7 +529,8 @@ impl Layout {
         if let Family::Push { pucks: n } = task.family {
             for i in 0..n {
                 let name = format!("puck{i}");
-                pucks.push((body(&name)?, qpos(&name).ok_or_else(|| missing(&name))?));
+                let joint = format!("puck{i}_x");
+                pucks.push((body(&name)?, qpos(&joint).ok_or_else(|| missing(&joint))?));
             }
         }
         let object = match task.family {

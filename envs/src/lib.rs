@@ -23,6 +23,7 @@ pub mod env;
 pub mod font;
 pub mod npz;
 pub mod preview;
+pub mod render_threads;
 pub mod sampling;
 pub mod scene;
 pub mod task;

@@ -61,7 +61,7 @@ pub const DOOR_HINGE_X: f64 = 0.21;
 /// Panel half-sizes.
 pub const DOOR_PANEL_HALF: [f64; 3] = [0.2, 0.01, 0.2];
 /// Hinge range in radians (reference: 0 to 60 degrees).
-pub const DOOR_MAX_ANGLE: f64 = 1.0472;
+pub const DOOR_MAX_ANGLE: f64 = std::f64::consts::FRAC_PI_3;
 /// The handle stands this far out of the panel's front face, so a hand must keep at least this much
 /// (plus its own radius) away from the door plane.
 pub const DOOR_HANDLE_DEPTH: f64 = 0.06;
@@ -71,6 +71,15 @@ pub const DOOR_HANDLE_Z: f64 = 0.03;
 /// Hook rod under the Door hand: length and radius.
 pub const HOOK_LENGTH: f64 = 0.07;
 pub const HOOK_RADIUS: f64 = 0.006;
+
+/// The box the mocap target (and so the hand) is clipped to.
+pub fn hand_box(task: &Task) -> HandBox {
+    match task.family {
+        Family::Push { .. } => PUSH_HAND_BOX,
+        Family::Pickup => PICKUP_HAND_BOX,
+        Family::Door => DOOR_HAND_BOX,
+    }
+}
 
 /// Side length of rendered images.
 pub const IMAGE_SIZE: usize = 48;
@@ -150,8 +159,12 @@ pub fn push_reset_pucks(pucks: usize) -> Vec<[f64; 2]> {
 pub fn mjcf(task: &Task) -> String {
     let mut x = String::new();
     let light = DEFAULT_LIGHT;
-    // Shadows are off on purpose: the only light is the headlight, which casts none, and MuJoCo's default
-    // 4096 shadow map costs ~29 ms per 48x48 frame on these machines against ~1 ms without.
+    // Rendering is sized for 48x48 frames on a software rasteriser (Mesa llvmpipe), where every triangle
+    // and sample costs CPU time:
+    // - shadows are off: the only light is the headlight, which casts none, and MuJoCo's default 4096
+    //   shadow map costs ~29 ms per frame on these machines against ~1 ms without;
+    // - no multisampling: at 48x48 it mostly blurs edges, and it doubled the frame time here;
+    // - coarse tessellation: a puck is ~8 pixels wide, so 12 slices are as round as 28.
     let _ = write!(
         x,
         r#"<mujoco model="{name}">
@@ -159,7 +172,7 @@ pub fn mjcf(task: &Task) -> String {
   <option timestep="{ts}" integrator="Euler" iterations="50"/>
   <visual>
     <global offwidth="{s}" offheight="{s}"/>
-    <quality shadowsize="0"/>
+    <quality shadowsize="0" offsamples="0" numslices="12" numstacks="6" numquads="1"/>
     <headlight ambient="{light} {light} {light}" diffuse="{light} {light} {light}" specular="0.1 0.1 0.1"/>
     <map znear="0.01" zfar="5"/>
   </visual>
@@ -193,6 +206,18 @@ pub fn mjcf(task: &Task) -> String {
         }
         Family::Push { .. } | Family::Door => {}
     }
+    // The hand's box keeps it off the table and the door frame, and the door's hinge range keeps it off
+    // the frame, so those pairs can never touch; excluding them spares the narrow phase on pairs whose
+    // bounding boxes overlap anyway (the door sits 2 mm from its frame).
+    match task.family {
+        Family::Pickup => x.push_str(
+            "  <contact>\n    <exclude body1=\"world\" body2=\"hand\"/>\n    <exclude body1=\"world\" body2=\"finger_l\"/>\n    <exclude body1=\"world\" body2=\"finger_r\"/>\n  </contact>\n",
+        ),
+        Family::Door => x.push_str(
+            "  <contact>\n    <exclude body1=\"world\" body2=\"hand\"/>\n    <exclude body1=\"world\" body2=\"door\"/>\n  </contact>\n",
+        ),
+        Family::Push { .. } => {}
+    }
     x.push_str("  <equality>\n    <connect body1=\"hand\" body2=\"mocap\" anchor=\"0 0 0\" solref=\"0.01 1\"/>\n  </equality>\n");
     x.push_str("</mujoco>\n");
     x
@@ -208,7 +233,7 @@ fn push_body(x: &mut String, pucks: usize, table: &str) {
     let _ = write!(
         x,
         r#"    {camera}
-    <geom name="table" type="box" size="0.4 0.5 0.02" pos="0 0.7 -0.02" rgba="{table}"/>
+    <geom name="table" type="box" size="0.4 0.5 0.02" pos="0 0.7 -0.02" rgba="{table}" contype="0" conaffinity="0"/>
     <body name="mocap" mocap="true" pos="0 0 {hz}"/>
     <body name="hand" pos="0 0 {hz}">
       <joint name="hand_x" type="slide" axis="1 0 0" damping="2"/>
@@ -221,16 +246,20 @@ fn push_body(x: &mut String, pucks: usize, table: &str) {
         hz = PUSH_HAND_Z,
         hr = PUSH_HAND_RADIUS,
     );
-    for (i, p) in push_reset_pucks(pucks).iter().enumerate() {
+    // Pucks slide on the table top on x/y slide joints rather than resting on it through contacts: the
+    // table's friction becomes joint friction (frictionloss ~ mu m g), so the only contacts left are the
+    // ones that matter (hand-puck, puck-puck). That is the same planar pushing physics at a fraction of
+    // the cost of cylinder-box contacts every substep. Pucks do not rotate, as in the reference (which
+    // gave them a huge inertia for that).
+    for i in 0..pucks {
         let _ = write!(
             x,
-            r#"    <body name="puck{i}" pos="{px} {py} {pz}">
-      <freejoint name="puck{i}"/>
+            r#"    <body name="puck{i}" pos="0 0 {pz}">
+      <joint name="puck{i}_x" type="slide" axis="1 0 0" frictionloss="0.3" damping="0.5"/>
+      <joint name="puck{i}_y" type="slide" axis="0 1 0" frictionloss="0.3" damping="0.5"/>
       <geom name="puck{i}" type="cylinder" size="{r} {h}" rgba="{c}" mass="0.1" friction="0.5 0.005 0.0001"/>
     </body>
 "#,
-            px = p[0],
-            py = p[1],
             pz = PUCK_HALF_HEIGHT,
             r = PUCK_RADIUS,
             h = PUCK_HALF_HEIGHT,
@@ -260,16 +289,16 @@ fn pickup_body(x: &mut String, table: &str) {
       <geom name="wrist" type="cylinder" size="0.012 0.03" pos="0 0 0.04" rgba="0.3 0.3 0.3 1" mass="0.05"/>
       <body name="finger_l" pos="0 {ny} {dz}" gravcomp="1">
         <joint name="finger_l" type="slide" axis="0 1 0" range="0 {t}" damping="1"/>
-        <geom name="finger_l" type="box" size="{fx} {fy} {fz}" rgba="0.3 0.3 0.3 1" mass="0.1" friction="1.5 0.01 0.001" condim="4" solref="0.006 1"/>
+        <geom name="finger_l" type="box" size="{fx} {fy} {fz}" rgba="0.3 0.3 0.3 1" mass="0.1" friction="1.5 0.01 0.001" condim="4" solref="0.01 1"/>
       </body>
       <body name="finger_r" pos="0 {py} {dz}" gravcomp="1">
         <joint name="finger_r" type="slide" axis="0 -1 0" range="0 {t}" damping="1"/>
-        <geom name="finger_r" type="box" size="{fx} {fy} {fz}" rgba="0.3 0.3 0.3 1" mass="0.1" friction="1.5 0.01 0.001" condim="4" solref="0.006 1"/>
+        <geom name="finger_r" type="box" size="{fx} {fy} {fz}" rgba="0.3 0.3 0.3 1" mass="0.1" friction="1.5 0.01 0.001" condim="4" solref="0.01 1"/>
       </body>
     </body>
     <body name="obj" pos="0 0.6 {rz}">
       <freejoint name="obj"/>
-      <geom name="obj" type="box" size="{h} {h} {h}" rgba="{c}" mass="0.05" friction="1.5 0.01 0.001" condim="4" solref="0.006 1"/>
+      <geom name="obj" type="box" size="{h} {h} {h}" rgba="{c}" mass="0.05" friction="1.5 0.01 0.001" condim="4" solref="0.01 1"/>
     </body>
 "#,
         camera = view.mjcf(),

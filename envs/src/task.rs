@@ -222,18 +222,20 @@ impl Task {
         }
     }
 
-    /// Physics time step in seconds; with [`Task::substeps`] it gives control dt 0.1 s (Push, Pickup)
-    /// or 0.15 s (Door), as in the reference environments.
+    /// Physics time step in seconds. With [`Task::substeps`] it gives the reference control dt: 0.1 s
+    /// (Push, Pickup) or 0.15 s (Door). The reference used 2-3 ms steps for a full Sawyer arm; these
+    /// scenes have no arm, and 5 ms keeps every contact time constant (10 ms) at MuJoCo's stability
+    /// limit of two steps while costing 2.5 times fewer substeps.
     pub fn timestep(&self) -> f64 {
-        match self.family {
-            Family::Push { .. } | Family::Pickup => 0.002,
-            Family::Door => 0.003,
-        }
+        0.005
     }
 
-    /// Physics steps per control step (reference `frame_skip`).
+    /// Physics steps per control step.
     pub fn substeps(&self) -> usize {
-        50
+        match self.family {
+            Family::Push { .. } | Family::Pickup => 20,
+            Family::Door => 30,
+        }
     }
 
     /// Default number of training images (the paper's M, Table 3).

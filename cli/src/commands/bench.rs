@@ -1,9 +1,242 @@
-//! `wsc bench ...`: placeholder replaced below.
-use std::process::ExitCode;
+//! `wsc bench ...`: each benchmark prints its own figure next to a named baseline measured in the same
+//! invocation, and the ratio, because these machines are too noisy to compare numbers across runs.
+
+use std::path::PathBuf;
+use std::process::{Command, ExitCode};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use rand::{Rng, SeedableRng};
+use wsc_envs::{scene, Env, Family, Task};
 
 #[derive(Debug, clap::Subcommand)]
-pub enum Bench {}
+pub enum Bench {
+    /// Env steps per second (physics substeps + 48x48 render + factor read-out), against the same MJCF
+    /// stepped and rendered by the official Python `mujoco` package.
+    Env(EnvArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct EnvArgs {
+    /// Tasks to measure, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "push1,push3,pickup,door")]
+    env: Vec<String>,
+    /// Timed control steps per task and implementation (after 20 warm-up steps).
+    #[arg(long, default_value_t = 2000)]
+    steps: usize,
+    /// Python interpreter with the `mujoco` package [default: $WSC_PYTHON, else the venv deploy/setup made].
+    #[arg(long)]
+    python: Option<PathBuf>,
+    /// Skip the Python baseline (prints the Rust figure only).
+    #[arg(long)]
+    no_baseline: bool,
+    /// Alternate Rust and Python runs this many times and report the medians (the machine is noisy).
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
+}
+
+const WARMUP_STEPS: usize = 20;
+const BASELINE_SCRIPT: &str = include_str!("../../../bench/env_step.py");
 
 pub fn run(bench: Bench) -> anyhow::Result<ExitCode> {
-    match bench {}
+    match bench {
+        Bench::Env(args) => env(args),
+    }
+}
+
+fn env(args: EnvArgs) -> anyhow::Result<ExitCode> {
+    if args.steps == 0 || args.steps > 10_000_000 {
+        bail!("--steps {} is out of range: 1 to 10000000", args.steps);
+    }
+    let tasks = args
+        .env
+        .iter()
+        .map(|n| Task::by_name(n))
+        .collect::<Result<Vec<_>, _>>()?;
+    let python = if args.no_baseline {
+        None
+    } else {
+        Some(python_interpreter(args.python.clone())?)
+    };
+    let scratch = tempfile_dir()?;
+    let script = scratch.join("env_step.py");
+    std::fs::write(&script, BASELINE_SCRIPT)
+        .with_context(|| format!("writing {}", script.display()))?;
+
+    if args.rounds == 0 || args.rounds > 100 {
+        bail!("--rounds {} is out of range: 1 to 100", args.rounds);
+    }
+    println!(
+        "{} timed steps per run after {WARMUP_STEPS} warm-up steps, median of {} alternating rounds; LP_NUM_THREADS={}",
+        args.steps,
+        args.rounds,
+        std::env::var("LP_NUM_THREADS").unwrap_or_else(|_| "(unset)".into())
+    );
+    println!(
+        "{:<8} {:>8} {:>14} {:>14} {:>10}",
+        "task", "steps", "rust ms/step", "python ms/step", "speed-up"
+    );
+    for task in tasks {
+        let actions = actions(task, args.steps);
+        let mut rust = Vec::new();
+        let mut baseline = Vec::new();
+        for _ in 0..args.rounds {
+            rust.push(rust_ms_per_step(task, &actions)?);
+            if let Some(py) = &python {
+                baseline.push(python_ms_per_step(
+                    py, &script, &scratch, task, &actions, args.steps,
+                )?);
+            }
+        }
+        let rust_ms = median(&mut rust);
+        let python_ms = (!baseline.is_empty()).then(|| median(&mut baseline));
+        match python_ms {
+            Some(p) => println!(
+                "{:<8} {:>8} {:>14.3} {:>14.3} {:>9.2}x",
+                task.name,
+                args.steps,
+                rust_ms,
+                p,
+                p / rust_ms
+            ),
+            None => println!(
+                "{:<8} {:>8} {:>14.3} {:>14} {:>10}",
+                task.name, args.steps, rust_ms, "-", "-"
+            ),
+        }
+    }
+    let _ = std::fs::remove_dir_all(&scratch);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
+}
+
+/// Uniform actions in [-1, 1], the same sequence for both implementations.
+fn actions(task: &Task, steps: usize) -> Vec<f32> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    (0..(WARMUP_STEPS + steps) * task.action_dim())
+        .map(|_| rng.gen_range(-1.0..=1.0))
+        .collect()
+}
+
+fn rust_ms_per_step(task: &'static Task, actions: &[f32]) -> anyhow::Result<f64> {
+    let mut env = Env::new(task)?;
+    env.reset(0)?;
+    let mut chunks = actions.chunks_exact(task.action_dim());
+    for action in chunks.by_ref().take(WARMUP_STEPS) {
+        std::hint::black_box(env.step(action)?);
+    }
+    let start = Instant::now();
+    let mut steps = 0;
+    for action in chunks {
+        std::hint::black_box(env.step(action)?);
+        steps += 1;
+    }
+    Ok(start.elapsed().as_secs_f64() * 1000.0 / steps as f64)
+}
+
+fn python_ms_per_step(
+    python: &PathBuf,
+    script: &PathBuf,
+    scratch: &std::path::Path,
+    task: &'static Task,
+    actions: &[f32],
+    steps: usize,
+) -> anyhow::Result<f64> {
+    let xml = scratch.join(format!("{}.xml", task.name));
+    std::fs::write(&xml, scene::mjcf(task))
+        .with_context(|| format!("writing {}", xml.display()))?;
+    let state_file = scratch.join(format!("{}.state.json", task.name));
+    let mut env = Env::new(task)?;
+    env.reset(0)?;
+    let state = serde_json::to_vec(&env.physics_state()).context("encoding the start state")?;
+    drop(env);
+    std::fs::write(&state_file, state)
+        .with_context(|| format!("writing {}", state_file.display()))?;
+    let actions_file = scratch.join(format!("{}.actions.f32", task.name));
+    let bytes: Vec<u8> = actions.iter().flat_map(|a| a.to_le_bytes()).collect();
+    std::fs::write(&actions_file, bytes)
+        .with_context(|| format!("writing {}", actions_file.display()))?;
+    let (bx, by, bz) = scene::hand_box(task);
+    let axes = match task.family {
+        Family::Push { .. } => "xy",
+        Family::Pickup => "yzg",
+        Family::Door => "xyz",
+    };
+    let output = Command::new(python)
+        .arg(script)
+        .args([
+            "--xml",
+            &xml.to_string_lossy(),
+            "--steps",
+            &steps.to_string(),
+        ])
+        .args([
+            "--actions",
+            &actions_file.to_string_lossy(),
+            "--state",
+            &state_file.to_string_lossy(),
+        ])
+        .args([
+            "--warmup",
+            &WARMUP_STEPS.to_string(),
+            "--substeps",
+            &task.substeps().to_string(),
+        ])
+        .args([
+            "--scale",
+            &wsc_envs::env::ACTION_SCALE.to_string(),
+            "--action-axes",
+            axes,
+            "--box",
+        ])
+        .args([bx[0], bx[1], by[0], by[1], bz[0], bz[1]].map(|v| v.to_string()))
+        .env("MUJOCO_GL", "egl")
+        .output()
+        .with_context(|| format!("running the Python baseline with {}", python.display()))?;
+    if !output.status.success() {
+        bail!(
+            "the Python baseline failed ({}): {}",
+            output.status,
+            String::from_utf8_lossy(&output.stderr).trim()
+        );
+    }
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let line = stdout.lines().last().unwrap_or_default();
+    let report: serde_json::Value = serde_json::from_str(line)
+        .with_context(|| format!("reading the baseline's report {line:?}"))?;
+    report["ms_per_step"]
+        .as_f64()
+        .context("the baseline's report has no ms_per_step")
+}
+
+/// `--python`, else `$WSC_PYTHON`, else the venv that deploy/setup creates in the cache.
+pub fn python_interpreter(flag: Option<PathBuf>) -> anyhow::Result<PathBuf> {
+    if let Some(p) = flag.or_else(|| std::env::var_os("WSC_PYTHON").map(PathBuf::from)) {
+        return Ok(p);
+    }
+    let cache = std::env::var_os("WSC_CACHE")
+        .map(PathBuf::from)
+        .or_else(|| {
+            std::env::var_os("XDG_CACHE_HOME")
+                .map(PathBuf::from)
+                .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+                .map(|c| c.join("wsc"))
+        });
+    if let Some(cache) = cache {
+        let venv = cache.join("venv-torch2.13.0-mujoco3.17.0/bin/python");
+        if venv.exists() {
+            return Ok(venv);
+        }
+    }
+    bail!("no Python with the mujoco package found: run deploy/setup, or pass --python / set WSC_PYTHON")
+}
+
+fn tempfile_dir() -> anyhow::Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("wsc-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    Ok(dir)
 }
