@@ -1,0 +1,181 @@
+//! The `wsc` binary as a user runs it; datasets are checked with NumPy as an independent reader.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+fn wsc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_wsc")).args(args).output().expect("wsc runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The interpreter deploy/setup installed (with numpy and mujoco); the generated cargo config exports it.
+fn python() -> PathBuf {
+    PathBuf::from(std::env::var_os("WSC_PYTHON").expect("WSC_PYTHON is set by .cargo/config.toml: run deploy/setup"))
+}
+
+fn numpy_check(script: &str, dir: &Path) -> String {
+    let out = Command::new(python()).arg("-c").arg(script).arg(dir).output().expect("python runs");
+    assert!(out.status.success(), "numpy check failed:\n{}{}", String::from_utf8_lossy(&out.stdout), stderr(&out));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+const CHECK_FORMAT: &str = r#"
+import sys, numpy as np
+d = sys.argv[1]
+for name in ["train", "eval"]:
+    z = np.load(f"{d}/{name}.npz")
+    m, k = z["factors"].shape
+    assert z["images"].shape == (m, 48, 48, 3) and z["images"].dtype == np.uint8, z["images"].shape
+    assert z["factors"].dtype == np.float32
+    assert list(z["factor_names"]) == ["hand_x", "hand_y", "obj1_x", "obj1_y", "obj2_x", "obj2_y", "obj3_x", "obj3_y"]
+    n = z["pairs"].shape[0]
+    assert z["pairs"].shape == (n, 2) and z["pairs"].dtype == np.int64
+    assert z["labels"].shape == (n, k) and z["labels"].dtype == np.uint8
+    assert z["labelled"].dtype == np.bool_ and z["labelled"].all()
+    assert list(z["interest"]) == [2, 3] and z["interest"].dtype == np.int64
+    p = z["pairs"]
+    assert (p[:, 0] != p[:, 1]).all() and p.min() >= 0 and p.max() < m
+    f = z["factors"]
+    expected = (f[p[:, 0]] < f[p[:, 1]]).astype(np.uint8)
+    assert (z["labels"] == expected).all(), "labels must be 1[f_k(s1) < f_k(s2)]"
+    # Raw units, per factor: hand and pucks inside their boxes, in metres.
+    assert f[:, 0].min() >= -0.1001 and f[:, 0].max() <= 0.1001 and f[:, 2::2].max() <= 0.151
+    # Distinct images for distinct factors.
+    assert len({z["images"][i].tobytes() for i in range(m)}) == m
+    print(name, m, n, k)
+t, e = np.load(f"{d}/train.npz"), np.load(f"{d}/eval.npz")
+assert not np.array_equal(t["factors"], e["factors"]), "train and eval sets are independent"
+"#;
+
+#[test]
+fn dataset_files_match_the_documented_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("d");
+    let o = wsc(&["dataset", "--env", "push3", "--images", "24", "--pairs", "300", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = numpy_check(CHECK_FORMAT, &out);
+    assert!(report.contains("train 24 300 8") && report.contains("eval 24 300 8"), "{report}");
+    let png = std::fs::read(out.join("preview.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let leftovers: Vec<_> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(leftovers.len(), 3, "only the three finished files remain: {leftovers:?}");
+}
+
+#[test]
+fn label_noise_flips_training_labels_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("noisy");
+    let o = wsc(&[
+        "dataset", "--env", "door", "--images", "16", "--pairs", "4000", "--noise", "0.2", "--seed", "3", "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = numpy_check(
+        r#"
+import sys, numpy as np
+d = sys.argv[1]
+for name in ["train", "eval"]:
+    z = np.load(f"{d}/{name}.npz")
+    f, p, lab, ok = z["factors"], z["pairs"], z["labels"], z["labelled"]
+    clean = (f[p[:, 0]] < f[p[:, 1]]).astype(np.uint8)
+    assert (lab[:, ~ok] == 0).all(), "unlabelled factors carry no label"
+    print(name, round(float((lab[:, ok] != clean[:, ok]).mean()), 3), float(z["label_noise"][0]))
+"#,
+        &out,
+    );
+    let rate = |name: &str| -> f64 {
+        let line = report.lines().find(|l| l.starts_with(name)).unwrap();
+        line.split_whitespace().nth(1).unwrap().parse().unwrap()
+    };
+    assert!((rate("train") - 0.2).abs() < 0.03, "{report}");
+    assert_eq!(rate("eval"), 0.0, "{report}");
+}
+
+#[test]
+fn unknown_task_lists_the_valid_ones() {
+    let o = wsc(&["dataset", "--env", "push9", "--out", "/tmp/never-written"]);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(err.contains("push9") && err.contains("pickuplightscolors") && err.contains("doorlights"), "{err}");
+    assert!(!Path::new("/tmp/never-written").exists());
+}
+
+#[test]
+fn absurd_sizes_fail_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x");
+    for args in [["--images", "0"], ["--images", "99999999"], ["--pairs", "0"], ["--noise", "0.9"]] {
+        let mut all = vec!["dataset", "--env", "push1", "--out", out.to_str().unwrap()];
+        all.extend(args);
+        let o = wsc(&all);
+        assert!(!o.status.success(), "{args:?} should fail");
+        assert!(stderr(&o).contains(args[0]), "{args:?}: {}", stderr(&o));
+        assert!(!out.exists(), "{args:?} created the output folder");
+    }
+}
+
+#[test]
+fn unwritable_output_folder_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, b"x").unwrap();
+    let out = file.join("sub");
+    let o = wsc(&["dataset", "--env", "push1", "--images", "4", "--out", out.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("a-file"), "{}", stderr(&o));
+}
+
+#[test]
+fn interrupted_run_leaves_nothing_that_looks_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("big");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_wsc"))
+        .args(["dataset", "--env", "push1", "--images", "40000", "--out", out.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    child.kill().unwrap();
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "the run should still have been rendering when killed");
+    for name in ["train.npz", "eval.npz", "preview.png"] {
+        assert!(!out.join(name).exists(), "{name} exists after an interrupted run");
+    }
+}
+
+#[test]
+fn envs_lists_every_task_with_its_factors() {
+    let o = wsc(&["envs", "--json"]);
+    assert!(o.status.success());
+    let tasks: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let tasks = tasks.as_array().unwrap();
+    assert_eq!(tasks.len(), 12);
+    let door = tasks.iter().find(|t| t["name"] == "door").unwrap();
+    assert_eq!(door["interest"], serde_json::json!([3]));
+    assert_eq!(door["factors"][3]["name"], "door_angle");
+    assert_eq!(door["factors"][0]["labelled"], false);
+    let table = wsc(&["envs"]);
+    let text = String::from_utf8_lossy(&table.stdout);
+    assert!(text.contains("[obj1_x*") && text.contains("pickupcolors"), "{text}");
+}
+
+#[test]
+fn env_benchmark_runs_against_the_python_baseline() {
+    let o = Command::new(env!("CARGO_BIN_EXE_wsc"))
+        .args(["bench", "env", "--env", "push1,door", "--steps", "30", "--rounds", "1"])
+        .env("WSC_PYTHON", python())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    for task in ["push1", "door"] {
+        let line = text.lines().find(|l| l.starts_with(task)).unwrap_or_else(|| panic!("{text}"));
+        let ratio: f64 = line.split_whitespace().last().unwrap().trim_end_matches('x').parse().unwrap();
+        assert!(ratio > 0.0, "{line}");
+    }
+}
