@@ -5,7 +5,10 @@ use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
 fn wsc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_wsc")).args(args).output().expect("wsc runs")
+    Command::new(env!("CARGO_BIN_EXE_wsc"))
+        .args(args)
+        .output()
+        .expect("wsc runs")
 }
 
 fn stderr(o: &Output) -> String {
@@ -14,12 +17,25 @@ fn stderr(o: &Output) -> String {
 
 /// The interpreter deploy/setup installed (with numpy and mujoco); the generated cargo config exports it.
 fn python() -> PathBuf {
-    PathBuf::from(std::env::var_os("WSC_PYTHON").expect("WSC_PYTHON is set by .cargo/config.toml: run deploy/setup"))
+    PathBuf::from(
+        std::env::var_os("WSC_PYTHON")
+            .expect("WSC_PYTHON is set by .cargo/config.toml: run deploy/setup"),
+    )
 }
 
 fn numpy_check(script: &str, dir: &Path) -> String {
-    let out = Command::new(python()).arg("-c").arg(script).arg(dir).output().expect("python runs");
-    assert!(out.status.success(), "numpy check failed:\n{}{}", String::from_utf8_lossy(&out.stdout), stderr(&out));
+    let out = Command::new(python())
+        .arg("-c")
+        .arg(script)
+        .arg(dir)
+        .output()
+        .expect("python runs");
+    assert!(
+        out.status.success(),
+        "numpy check failed:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        stderr(&out)
+    );
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
@@ -55,14 +71,34 @@ assert not np.array_equal(t["factors"], e["factors"]), "train and eval sets are 
 fn dataset_files_match_the_documented_format() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("d");
-    let o = wsc(&["dataset", "--env", "push3", "--images", "24", "--pairs", "300", "--out", out.to_str().unwrap()]);
+    let o = wsc(&[
+        "dataset",
+        "--env",
+        "push3",
+        "--images",
+        "24",
+        "--pairs",
+        "300",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let report = numpy_check(CHECK_FORMAT, &out);
-    assert!(report.contains("train 24 300 8") && report.contains("eval 24 300 8"), "{report}");
+    assert!(
+        report.contains("train 24 300 8") && report.contains("eval 24 300 8"),
+        "{report}"
+    );
     let png = std::fs::read(out.join("preview.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
-    let leftovers: Vec<_> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name()).collect();
-    assert_eq!(leftovers.len(), 3, "only the three finished files remain: {leftovers:?}");
+    let leftovers: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        leftovers.len(),
+        3,
+        "only the three finished files remain: {leftovers:?}"
+    );
 }
 
 #[test]
@@ -70,7 +106,18 @@ fn label_noise_flips_training_labels_only() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("noisy");
     let o = wsc(&[
-        "dataset", "--env", "door", "--images", "16", "--pairs", "4000", "--noise", "0.2", "--seed", "3", "--out",
+        "dataset",
+        "--env",
+        "door",
+        "--images",
+        "16",
+        "--pairs",
+        "4000",
+        "--noise",
+        "0.2",
+        "--seed",
+        "3",
+        "--out",
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -100,7 +147,10 @@ fn unknown_task_lists_the_valid_ones() {
     let o = wsc(&["dataset", "--env", "push9", "--out", "/tmp/never-written"]);
     assert!(!o.status.success());
     let err = stderr(&o);
-    assert!(err.contains("push9") && err.contains("pickuplightscolors") && err.contains("doorlights"), "{err}");
+    assert!(
+        err.contains("push9") && err.contains("pickuplightscolors") && err.contains("doorlights"),
+        "{err}"
+    );
     assert!(!Path::new("/tmp/never-written").exists());
 }
 
@@ -108,7 +158,12 @@ fn unknown_task_lists_the_valid_ones() {
 fn absurd_sizes_fail_before_anything_is_written() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x");
-    for args in [["--images", "0"], ["--images", "99999999"], ["--pairs", "0"], ["--noise", "0.9"]] {
+    for args in [
+        ["--images", "0"],
+        ["--images", "99999999"],
+        ["--pairs", "0"],
+        ["--noise", "0.9"],
+    ] {
         let mut all = vec!["dataset", "--env", "push1", "--out", out.to_str().unwrap()];
         all.extend(args);
         let o = wsc(&all);
@@ -124,7 +179,15 @@ fn unwritable_output_folder_is_named() {
     let file = dir.path().join("a-file");
     std::fs::write(&file, b"x").unwrap();
     let out = file.join("sub");
-    let o = wsc(&["dataset", "--env", "push1", "--images", "4", "--out", out.to_str().unwrap()]);
+    let o = wsc(&[
+        "dataset",
+        "--env",
+        "push1",
+        "--images",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("a-file"), "{}", stderr(&o));
 }
@@ -134,7 +197,15 @@ fn interrupted_run_leaves_nothing_that_looks_complete() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("big");
     let mut child = Command::new(env!("CARGO_BIN_EXE_wsc"))
-        .args(["dataset", "--env", "push1", "--images", "40000", "--out", out.to_str().unwrap()])
+        .args([
+            "dataset",
+            "--env",
+            "push1",
+            "--images",
+            "40000",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -142,9 +213,15 @@ fn interrupted_run_leaves_nothing_that_looks_complete() {
     std::thread::sleep(Duration::from_millis(1500));
     child.kill().unwrap();
     let status = child.wait().unwrap();
-    assert!(!status.success(), "the run should still have been rendering when killed");
+    assert!(
+        !status.success(),
+        "the run should still have been rendering when killed"
+    );
     for name in ["train.npz", "eval.npz", "preview.png"] {
-        assert!(!out.join(name).exists(), "{name} exists after an interrupted run");
+        assert!(
+            !out.join(name).exists(),
+            "{name} exists after an interrupted run"
+        );
     }
 }
 
@@ -161,21 +238,42 @@ fn envs_lists_every_task_with_its_factors() {
     assert_eq!(door["factors"][0]["labelled"], false);
     let table = wsc(&["envs"]);
     let text = String::from_utf8_lossy(&table.stdout);
-    assert!(text.contains("[obj1_x*") && text.contains("pickupcolors"), "{text}");
+    assert!(
+        text.contains("[obj1_x*") && text.contains("pickupcolors"),
+        "{text}"
+    );
 }
 
 #[test]
 fn env_benchmark_runs_against_the_python_baseline() {
     let o = Command::new(env!("CARGO_BIN_EXE_wsc"))
-        .args(["bench", "env", "--env", "push1,door", "--steps", "30", "--rounds", "1"])
+        .args([
+            "bench",
+            "env",
+            "--env",
+            "push1,door",
+            "--steps",
+            "30",
+            "--rounds",
+            "1",
+        ])
         .env("WSC_PYTHON", python())
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let text = String::from_utf8_lossy(&o.stdout);
     for task in ["push1", "door"] {
-        let line = text.lines().find(|l| l.starts_with(task)).unwrap_or_else(|| panic!("{text}"));
-        let ratio: f64 = line.split_whitespace().last().unwrap().trim_end_matches('x').parse().unwrap();
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(task))
+            .unwrap_or_else(|| panic!("{text}"));
+        let ratio: f64 = line
+            .split_whitespace()
+            .last()
+            .unwrap()
+            .trim_end_matches('x')
+            .parse()
+            .unwrap();
         assert!(ratio > 0.0, "{line}");
     }
 }

@@ -197,6 +197,7 @@ pub fn generate(
 
     let mut env = Env::new(task)?;
     let m = config.images;
+    tracing::info!(task = task.name, images = m, pairs = config.pairs, noise = config.noise, out = %out.display(), "rendering dataset");
     let (train, train_correction) = render_set(
         &mut env,
         m,
@@ -257,6 +258,11 @@ pub fn generate(
         .map_err(std::io::Error::other)
     })?;
     progress(Phase::Writing, 3, 3);
+    tracing::info!(
+        flipped,
+        max_correction = train_correction.max(eval_correction),
+        "dataset written"
+    );
     Ok(Summary {
         train: train_path,
         eval: eval_path,

@@ -101,6 +101,7 @@ impl Env {
                 reason: format!("{e} ({e:?})"),
             })?;
         let data = MjData::new(Box::new(model));
+        tracing::debug!(task = task.name, camera, "environment ready");
         let mut env = Env {
             task,
             data,

@@ -9,8 +9,15 @@ use std::path::PathBuf;
 pub fn workspace_binary(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
     // target/<profile>/deps/<test> -> target/<profile>/<name>
-    let profile_dir = exe.parent().and_then(|deps| deps.parent()).expect("test lives in target/<profile>/deps");
+    let profile_dir = exe
+        .parent()
+        .and_then(|deps| deps.parent())
+        .expect("test lives in target/<profile>/deps");
     let path = profile_dir.join(name);
-    assert!(path.exists(), "{} is not built; run `cargo build --workspace --bins` (deploy/test does)", path.display());
+    assert!(
+        path.exists(),
+        "{} is not built; run `cargo build --workspace --bins` (deploy/test does)",
+        path.display()
+    );
     path
 }

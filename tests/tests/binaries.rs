@@ -17,7 +17,10 @@ fn loop_binaries_refuse_plainly_until_they_are_built() {
 
 #[test]
 fn wsc_answers_help() {
-    let out = Command::new(workspace_binary("wsc")).arg("--help").output().unwrap();
+    let out = Command::new(workspace_binary("wsc"))
+        .arg("--help")
+        .output()
+        .unwrap();
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
     for command in ["envs", "dataset", "bench"] {
