@@ -102,6 +102,55 @@ fn dataset_files_match_the_documented_format() {
 }
 
 #[test]
+fn same_seed_same_files_other_seed_other_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let make = |name: &str, seed: &str| {
+        let out = dir.path().join(name);
+        let o = wsc(&[
+            "dataset",
+            "--env",
+            "pickupcolors",
+            "--images",
+            "12",
+            "--pairs",
+            "50",
+            "--seed",
+            seed,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        std::fs::read(out.join("train.npz")).unwrap()
+    };
+    let (a, b, c) = (make("a", "5"), make("b", "5"), make("c", "6"));
+    assert!(
+        a == b,
+        "the same seed must reproduce the file byte for byte"
+    );
+    assert!(a != c);
+}
+
+#[test]
+fn progress_is_logged_when_there_is_no_terminal() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("p");
+    let o = wsc(&[
+        "dataset",
+        "--env",
+        "push1",
+        "--images",
+        "20",
+        "--pairs",
+        "10",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let err = stderr(&o);
+    assert!(err.contains("rendered 40 of 40 images"), "{err}");
+}
+
+#[test]
 fn label_noise_flips_training_labels_only() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("noisy");

@@ -49,11 +49,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     );
     bar.set_message(format!("{} train", task.name));
     let m = config.images as u64;
+    // Without a terminal (CI logs, nohup) the bar is hidden, so progress goes to the log every 10%.
+    let log_every = (2 * m / 10).max(1);
+    let report = |done: u64| {
+        bar.set_position(done);
+        if bar.is_hidden() && done.is_multiple_of(log_every) {
+            tracing::info!("rendered {done} of {} images", 2 * m);
+        }
+    };
     let summary = dataset::generate(&config, &args.out, |phase, done, _| match phase {
-        Phase::Train => bar.set_position(done as u64),
+        Phase::Train => report(done as u64),
         Phase::Eval => {
             bar.set_message(format!("{} eval", task.name));
-            bar.set_position(m + done as u64);
+            report(m + done as u64);
         }
         Phase::Writing => bar.set_message("writing"),
     })
