@@ -372,6 +372,188 @@ pub fn write_atomically(
     })
 }
 
+/// A weakly-labelled dataset read back from disk (ours, or a user's own in the same format).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeakDataset {
+    /// M x 48 x 48 x 3 RGB.
+    pub images: Vec<u8>,
+    /// M x K, raw units.
+    pub factors: Vec<f32>,
+    pub factor_names: Vec<String>,
+    /// Image index pairs (s1, s2).
+    pub pairs: Vec<[usize; 2]>,
+    /// N x K, 0 or 1; meaningful only where `labelled`.
+    pub labels: Vec<u8>,
+    pub labelled: Vec<bool>,
+    pub interest: Vec<usize>,
+}
+
+impl WeakDataset {
+    pub fn len(&self) -> usize {
+        self.images.len() / (IMAGE_SIZE * IMAGE_SIZE * 3)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.images.is_empty()
+    }
+
+    /// K.
+    pub fn factor_count(&self) -> usize {
+        self.labelled.len()
+    }
+}
+
+/// Reads and checks a dataset file. Every problem is reported with the array it concerns and what was
+/// expected, so a user converting their own data knows what to fix. `factor_names` is optional (names
+/// default to `f0`, `f1`, ...); every other array of the format is required.
+pub fn load(path: &Path) -> Result<WeakDataset, EnvError> {
+    use crate::npz::{read_npz, NpyData};
+    let bad = |what: String| EnvError::Dataset(format!("{}: {what}", path.display()));
+    let file = fs::File::open(path).map_err(|e| EnvError::io(path, e))?;
+    let mut arrays = read_npz(std::io::BufReader::new(file)).map_err(|e| bad(e.to_string()))?;
+    let mut take = |name: &str| {
+        arrays
+            .remove(name)
+            .ok_or_else(|| bad(format!("array {name} is missing")))
+    };
+    let shape_error = |name: &str, expected: &str, a: &NpyArray| {
+        bad(format!(
+            "array {name} should be {expected}, found {} {:?}",
+            a.dtype_name(),
+            a.shape
+        ))
+    };
+
+    let images = take("images")?;
+    let NpyData::U8(image_bytes) = images.data.clone() else {
+        return Err(shape_error("images", "uint8 (M, 48, 48, 3)", &images));
+    };
+    if images.shape.len() != 4
+        || images.shape[1..] != [IMAGE_SIZE, IMAGE_SIZE, 3]
+        || images.shape[0] < 2
+    {
+        return Err(shape_error(
+            "images",
+            "uint8 (M, 48, 48, 3) with M >= 2",
+            &images,
+        ));
+    }
+    let m = images.shape[0];
+
+    let factors = take("factors")?;
+    let NpyData::F32(factor_values) = factors.data.clone() else {
+        return Err(shape_error("factors", "float32 (M, K)", &factors));
+    };
+    if factors.shape.len() != 2 || factors.shape[0] != m || factors.shape[1] == 0 {
+        return Err(shape_error(
+            "factors",
+            &format!("float32 ({m}, K) to match images"),
+            &factors,
+        ));
+    }
+    let k = factors.shape[1];
+    if let Some(i) = factor_values.iter().position(|v| !v.is_finite()) {
+        return Err(bad(format!(
+            "array factors holds {} at image {}, factor {}",
+            factor_values[i],
+            i / k,
+            i % k
+        )));
+    }
+
+    let labelled = take("labelled")?;
+    let labelled_flags = match &labelled.data {
+        NpyData::Bool(b) if labelled.shape == [k] => b.clone(),
+        _ => {
+            return Err(shape_error(
+                "labelled",
+                &format!("bool ({k},), one flag per factor"),
+                &labelled,
+            ))
+        }
+    };
+
+    let pairs = take("pairs")?;
+    let pair_list = match &pairs.data {
+        NpyData::I64(v) if pairs.shape.len() == 2 && pairs.shape[1] == 2 => v
+            .chunks_exact(2)
+            .enumerate()
+            .map(|(i, p)| {
+                let in_range = |x: i64| usize::try_from(x).ok().filter(|&x| x < m);
+                match (in_range(p[0]), in_range(p[1])) {
+                    (Some(a), Some(b)) if a != b => Ok([a, b]),
+                    _ => Err(bad(format!(
+                        "array pairs row {i} is {p:?}: needs two distinct image indices below {m}"
+                    ))),
+                }
+            })
+            .collect::<Result<Vec<_>, _>>()?,
+        _ => return Err(shape_error("pairs", "integer (N, 2)", &pairs)),
+    };
+    let n = pair_list.len();
+
+    let labels = take("labels")?;
+    if labels.shape != [n, k] {
+        return Err(shape_error(
+            "labels",
+            &format!("uint8 ({n}, {k}): one row per pair, one column per factor"),
+            &labels,
+        ));
+    }
+    let label_values: Vec<u8> = match &labels.data {
+        NpyData::U8(v) => v.clone(),
+        NpyData::Bool(v) => v.iter().map(|&b| u8::from(b)).collect(),
+        _ => return Err(shape_error("labels", &format!("uint8 ({n}, {k})"), &labels)),
+    };
+    if let Some(i) = label_values.iter().position(|&l| l > 1) {
+        return Err(bad(format!(
+            "array labels holds {} at pair {}, factor {}; labels are 0 or 1",
+            label_values[i],
+            i / k,
+            i % k
+        )));
+    }
+
+    let interest = take("interest")?;
+    let interest_indices = match &interest.data {
+        NpyData::I64(v) if interest.shape.len() == 1 && !v.is_empty() => v
+            .iter()
+            .map(|&i| usize::try_from(i).ok().filter(|&i| i < k))
+            .collect::<Option<Vec<_>>>()
+            .ok_or_else(|| bad(format!("array interest {v:?} names factors outside 0..{k}")))?,
+        _ => {
+            return Err(shape_error(
+                "interest",
+                "integer (|I|,) with at least one factor index",
+                &interest,
+            ))
+        }
+    };
+
+    let factor_names = match take("factor_names") {
+        Ok(a) => match a.data {
+            NpyData::Str(names) if names.len() == k => names,
+            _ => {
+                return Err(bad(format!(
+                    "array factor_names should hold {k} strings, found {:?}",
+                    a.shape
+                )))
+            }
+        },
+        Err(_) => (0..k).map(|i| format!("f{i}")).collect(),
+    };
+
+    Ok(WeakDataset {
+        images: image_bytes,
+        factors: factor_values,
+        factor_names,
+        pairs: pair_list,
+        labels: label_values,
+        labelled: labelled_flags,
+        interest: interest_indices,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

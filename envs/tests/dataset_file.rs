@@ -1,0 +1,118 @@
+//! Datasets read back from disk: what `generate` wrote, and damaged files that must be refused by name.
+
+use std::path::Path;
+
+use wsc_envs::dataset::{self, DatasetConfig};
+use wsc_envs::npz::{read_npz, write_npz, NpyArray, NpyData};
+use wsc_envs::Task;
+
+fn generated(dir: &Path) -> std::path::PathBuf {
+    let config = DatasetConfig {
+        task: Task::by_name("push2").unwrap(),
+        images: 10,
+        pairs: 40,
+        noise: 0.0,
+        seed: 1,
+    };
+    dataset::generate(&config, dir, |_, _, _| {}).unwrap().train
+}
+
+#[test]
+fn a_generated_dataset_loads_with_consistent_labels() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dataset::load(&generated(dir.path())).unwrap();
+    assert_eq!((d.len(), d.factor_count(), d.pairs.len()), (10, 6, 40));
+    assert_eq!(d.interest, vec![2, 3]);
+    assert_eq!(d.factor_names[2], "obj1_x");
+    for (i, [a, b]) in d.pairs.iter().enumerate() {
+        for k in 0..6 {
+            assert_eq!(
+                d.labels[i * 6 + k],
+                u8::from(d.factors[a * 6 + k] < d.factors[b * 6 + k])
+            );
+        }
+    }
+}
+
+/// Rewrites `path` with `change` applied to its arrays, then returns the load error.
+fn damaged(
+    path: &Path,
+    change: impl FnOnce(&mut std::collections::BTreeMap<String, NpyArray>),
+) -> String {
+    let mut arrays = read_npz(std::fs::File::open(path).unwrap()).unwrap();
+    change(&mut arrays);
+    let list: Vec<(&str, NpyArray)> = arrays
+        .iter()
+        .map(|(k, v)| (k.as_str(), v.clone()))
+        .collect();
+    let out = path.with_file_name("damaged.npz");
+    write_npz(std::fs::File::create(&out).unwrap(), &list).unwrap();
+    dataset::load(&out).unwrap_err().to_string()
+}
+
+#[test]
+fn damaged_datasets_are_refused_naming_the_array() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = generated(dir.path());
+    let err = damaged(&path, |a| {
+        a.remove("pairs");
+    });
+    assert!(err.contains("array pairs is missing"), "{err}");
+
+    let err = damaged(&path, |a| {
+        a.insert(
+            "images".into(),
+            NpyArray::new(vec![10, 32, 32, 3], NpyData::U8(vec![0; 10 * 32 * 32 * 3])),
+        );
+    });
+    assert!(
+        err.contains("array images should be uint8 (M, 48, 48, 3)")
+            && err.contains("[10, 32, 32, 3]"),
+        "{err}"
+    );
+
+    let err = damaged(&path, |a| {
+        a.insert(
+            "images".into(),
+            NpyArray::new(
+                vec![10, 48, 48, 3],
+                NpyData::F32(vec![0.0; 10 * 48 * 48 * 3]),
+            ),
+        );
+    });
+    assert!(
+        err.contains("images") && err.contains("found float32"),
+        "{err}"
+    );
+
+    let err = damaged(&path, |a| {
+        a.insert(
+            "labels".into(),
+            NpyArray::new(vec![40, 5], NpyData::U8(vec![0; 200])),
+        );
+    });
+    assert!(
+        err.contains("array labels should be uint8 (40, 6)"),
+        "{err}"
+    );
+
+    let err = damaged(&path, |a| {
+        a.insert(
+            "pairs".into(),
+            NpyArray::new(vec![1, 2], NpyData::I64(vec![3, 3])),
+        );
+        a.insert(
+            "labels".into(),
+            NpyArray::new(vec![1, 6], NpyData::U8(vec![0; 6])),
+        );
+    });
+    assert!(err.contains("pairs row 0"), "{err}");
+
+    let err = damaged(&path, |a| {
+        a.insert(
+            "interest".into(),
+            NpyArray::new(vec![1], NpyData::I64(vec![9])),
+        );
+    });
+    assert!(err.contains("interest"), "{err}");
+}
