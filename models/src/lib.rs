@@ -1,9 +1,11 @@
 //! `wsc-models`: the torch side of wsc.
 //!
-//! For now this crate holds the conversion between a `tch` [`VarStore`](tch::nn::VarStore) and the wire
-//! type [`Weights`](wsc_proto::messages::Weights), which every network that is broadcast (the SAC policy,
-//! the VAE) goes through. The networks themselves (rank-pairing GAN and encoder, beta-VAE, SAC) arrive
-//! with the representation-learning and distributed-loop work.
+//! * [`rank_pairing`]: the Shu et al. rank-pairing GAN and its encoder, which learn the disentangled
+//!   representation e(s) from weak pairwise labels.
+//! * [`spectral_norm`]: spectral normalisation with a persistent power iteration (libtorch has none).
+//! * [`adam`]: Adam whose state can be checkpointed, so training resumes exactly.
+//! * [`metrics`]: Pearson correlations between latents and factors.
+//! * [`weights`]: VarStore <-> wire [`Weights`](wsc_proto::messages::Weights) conversion.
 //!
 //! ```no_run
 //! use tch::{nn, Device};
@@ -13,4 +15,9 @@
 //! wsc_models::weights::load_wire(&vs, &weights).unwrap();
 //! ```
 
+pub mod adam;
+pub mod init;
+pub mod metrics;
+pub mod rank_pairing;
+pub mod spectral_norm;
 pub mod weights;

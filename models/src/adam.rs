@@ -1,0 +1,182 @@
+//! Adam with state that can be saved and restored, so `--resume` continues training exactly where a
+//! checkpoint left it (tch's built-in optimiser keeps its moments out of reach).
+
+use std::path::Path;
+
+use tch::{nn::VarStore, Tensor};
+
+/// Adam (Kingma and Ba 2015) over every trainable variable of one VarStore.
+#[derive(Debug)]
+pub struct Adam {
+    params: Vec<(String, Tensor)>,
+    first: Vec<Tensor>,
+    second: Vec<Tensor>,
+    steps: i64,
+    pub lr: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+}
+
+impl Adam {
+    pub fn new(vs: &VarStore, lr: f64, beta1: f64, beta2: f64) -> Self {
+        let mut params: Vec<(String, Tensor)> = vs
+            .variables()
+            .into_iter()
+            .filter(|(_, t)| t.requires_grad())
+            .collect();
+        params.sort_by(|a, b| a.0.cmp(&b.0));
+        let first = params.iter().map(|(_, p)| p.zeros_like()).collect();
+        let second = params.iter().map(|(_, p)| p.zeros_like()).collect();
+        Self {
+            params,
+            first,
+            second,
+            steps: 0,
+            lr,
+            beta1,
+            beta2,
+            eps: 1e-8,
+        }
+    }
+
+    pub fn steps(&self) -> i64 {
+        self.steps
+    }
+
+    /// Zeroes the gradients, back-propagates `loss`, and applies one update.
+    pub fn backward_step(&mut self, loss: &Tensor) {
+        for (_, p) in &mut self.params {
+            p.zero_grad();
+        }
+        loss.backward();
+        self.step();
+    }
+
+    fn step(&mut self) {
+        self.steps += 1;
+        let t = self.steps as i32;
+        let correction1 = 1.0 - self.beta1.powi(t);
+        let correction2 = 1.0 - self.beta2.powi(t);
+        let step_size = self.lr / correction1;
+        tch::no_grad(|| {
+            for (i, (_, p)) in self.params.iter_mut().enumerate() {
+                let g = p.grad();
+                if !g.defined() {
+                    continue;
+                }
+                let _ = self.first[i]
+                    .g_mul_scalar_(self.beta1)
+                    .g_add_(&(&g * (1.0 - self.beta1)));
+                let _ = self.second[i]
+                    .g_mul_scalar_(self.beta2)
+                    .g_add_(&(&g * &g * (1.0 - self.beta2)));
+                let denominator = (&self.second[i] / correction2).sqrt() + self.eps;
+                let _ = p.g_sub_(&(&self.first[i] / denominator * step_size));
+            }
+        });
+    }
+
+    /// Writes the moments and the step count.
+    pub fn save(&self, path: &Path) -> Result<(), tch::TchError> {
+        let steps = Tensor::from_slice(&[self.steps]);
+        let mut named: Vec<(String, &Tensor)> = vec![("steps".to_string(), &steps)];
+        for (i, (name, _)) in self.params.iter().enumerate() {
+            named.push((format!("m.{name}"), &self.first[i]));
+            named.push((format!("v.{name}"), &self.second[i]));
+        }
+        Tensor::write_safetensors(&named, path)
+    }
+
+    /// Restores what [`Adam::save`] wrote; every parameter's moments must be present with their shapes.
+    pub fn load(&mut self, path: &Path) -> Result<(), tch::TchError> {
+        let saved: std::collections::HashMap<String, Tensor> =
+            Tensor::read_safetensors(path)?.into_iter().collect();
+        let get = |name: &str| {
+            saved.get(name).ok_or_else(|| {
+                tch::TchError::TensorNameNotFound(name.to_string(), path.display().to_string())
+            })
+        };
+        let steps = get("steps")?.int64_value(&[0]);
+        tch::no_grad(|| -> Result<(), tch::TchError> {
+            for (i, (name, p)) in self.params.iter().enumerate() {
+                for (prefix, target) in [("m", &mut self.first[i]), ("v", &mut self.second[i])] {
+                    let source = get(&format!("{prefix}.{name}"))?;
+                    if source.size() != p.size() {
+                        return Err(tch::TchError::Shape(format!(
+                            "{prefix}.{name}: saved {:?}, network has {:?}",
+                            source.size(),
+                            p.size()
+                        )));
+                    }
+                    target.copy_(source);
+                }
+            }
+            Ok(())
+        })?;
+        self.steps = steps;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{nn, Device, Kind};
+
+    #[test]
+    fn minimises_a_quadratic_and_matches_torch_adam() {
+        // The same problem with libtorch's own Adam: both must follow the same trajectory.
+        let run = |ours: bool| {
+            let vs = VarStore::new(Device::Cpu);
+            let x = vs
+                .root()
+                .var_copy("x", &Tensor::from_slice(&[3.0f32, -2.0]));
+            let target = Tensor::from_slice(&[1.0f32, 1.0]);
+            let mut mine = Adam::new(&vs, 0.1, 0.5, 0.999);
+            let mut theirs = nn::OptimizerConfig::build(
+                nn::Adam {
+                    beta1: 0.5,
+                    beta2: 0.999,
+                    ..Default::default()
+                },
+                &vs,
+                0.1,
+            )
+            .unwrap();
+            for _ in 0..200 {
+                let loss = (&x - &target).square().sum(Kind::Float);
+                if ours {
+                    mine.backward_step(&loss);
+                } else {
+                    theirs.backward_step(&loss);
+                }
+            }
+            Vec::<f32>::try_from(&x.detach()).unwrap()
+        };
+        let (a, b) = (run(true), run(false));
+        for (p, q) in a.iter().zip(&b) {
+            assert!((p - q).abs() < 1e-4, "{a:?} vs {b:?}");
+            assert!((p - 1.0).abs() < 1e-2, "{a:?}");
+        }
+    }
+
+    #[test]
+    fn state_survives_save_and_load() {
+        let dir = tempfile::tempdir().unwrap();
+        let vs = VarStore::new(Device::Cpu);
+        let x = vs.root().var_copy("x", &Tensor::from_slice(&[3.0f32]));
+        let mut adam = Adam::new(&vs, 0.1, 0.9, 0.999);
+        for _ in 0..5 {
+            adam.backward_step(&x.square().sum(Kind::Float));
+        }
+        let path = dir.path().join("adam.safetensors");
+        adam.save(&path).unwrap();
+        let mut restored = Adam::new(&vs, 0.1, 0.9, 0.999);
+        restored.load(&path).unwrap();
+        assert_eq!(restored.steps(), 5);
+        assert!(
+            restored.first[0].equal(&adam.first[0]) && restored.second[0].equal(&adam.second[0])
+        );
+    }
+}

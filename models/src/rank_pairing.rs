@@ -1,0 +1,553 @@
+//! The rank-pairing disentanglement model of Shu et al. (2020) as WSC uses it (reference section 3):
+//! a generator G(z), a discriminator over image pairs with their rank labels, and an encoder trained only
+//! on generated images. After training only the encoder is kept: its mean e(s) is the representation.
+//!
+//! Label convention (DESIGN section 6): `y_k = 1[f_k(s1) < f_k(s2)]`; fake pairs get `1[z1_k < z2_k]`, so
+//! latent k grows with factor k.
+
+use tch::{nn, Device, Kind, Reduction, Tensor};
+
+use crate::adam::Adam;
+use crate::init::glorot_uniform;
+use crate::spectral_norm::{SnConv, SnLinear};
+
+/// Leaky ReLU slope of all three networks.
+const LEAK: f64 = 0.2;
+
+/// Encoder (width 1): four SN convs (32, 32, 64, 64), SN dense 128, SN dense 2K -> mean and std.
+#[derive(Debug)]
+pub struct Encoder {
+    convs: Vec<SnConv>,
+    hidden: SnLinear,
+    out: SnLinear,
+    latents: i64,
+}
+
+fn conv_stack(path: &nn::Path, channels: [i64; 4]) -> Vec<SnConv> {
+    let mut inputs = 3;
+    channels
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| {
+            let conv = SnConv::new(path / format!("conv{i}"), inputs, c);
+            inputs = c;
+            conv
+        })
+        .collect()
+}
+
+fn run_convs(convs: &[SnConv], x: &Tensor, train: bool) -> Tensor {
+    convs
+        .iter()
+        .fold(x.shallow_clone(), |h, c| {
+            c.forward(&h, train).leaky_relu_with_slope(LEAK)
+        })
+        .flatten(1, -1)
+}
+
+trait LeakyRelu {
+    fn leaky_relu_with_slope(&self, slope: f64) -> Tensor;
+}
+
+impl LeakyRelu for Tensor {
+    fn leaky_relu_with_slope(&self, slope: f64) -> Tensor {
+        self.maximum(&(self * slope))
+    }
+}
+
+impl Encoder {
+    pub fn new(path: nn::Path, latents: i64) -> Self {
+        let convs = conv_stack(&path, [32, 32, 64, 64]);
+        Self {
+            convs,
+            hidden: SnLinear::new(&path / "fc", 64 * 3 * 3, 128, true),
+            out: SnLinear::new(&path / "out", 128, 2 * latents, true),
+            latents,
+        }
+    }
+
+    /// Mean and standard deviation (softplus + 1e-8) of q(z | x) for images in [0, 1], NCHW.
+    pub fn forward(&self, x: &Tensor, train: bool) -> (Tensor, Tensor) {
+        let h = run_convs(&self.convs, x, train);
+        let h = self.hidden.forward(&h, train).leaky_relu_with_slope(LEAK);
+        let out = self.out.forward(&h, train);
+        let mean = out.narrow(1, 0, self.latents);
+        let std = out.narrow(1, self.latents, self.latents).softplus() + 1e-8;
+        (mean, std)
+    }
+}
+
+/// Discriminator body (width 2): SN convs (64, 64, 128, 128), three SN dense 256, SN dense 1 + y_dim
+/// without bias. Each image gets an unconditional score o and one score d_k per labelled factor.
+#[derive(Debug)]
+pub struct Discriminator {
+    convs: Vec<SnConv>,
+    hidden: Vec<SnLinear>,
+    out: SnLinear,
+}
+
+impl Discriminator {
+    pub fn new(path: nn::Path, labelled: i64) -> Self {
+        let convs = conv_stack(&path, [64, 64, 128, 128]);
+        let mut inputs = 128 * 3 * 3;
+        let hidden = (0..3)
+            .map(|i| {
+                let layer = SnLinear::new(&path / format!("fc{i}"), inputs, 256, true);
+                inputs = 256;
+                layer
+            })
+            .collect();
+        Self {
+            convs,
+            hidden,
+            out: SnLinear::new(&path / "out", 256, 1 + labelled, false),
+        }
+    }
+
+    fn body(&self, x: &Tensor, train: bool) -> Tensor {
+        let h = run_convs(&self.convs, x, train);
+        let h = self
+            .hidden
+            .iter()
+            .fold(h, |h, l| l.forward(&h, train).leaky_relu_with_slope(LEAK));
+        self.out.forward(&h, train)
+    }
+
+    /// logit = o(x1) + o(x2) + sum_k (2 y_k - 1)(d_k(x1) - d_k(x2)), y over the labelled factors.
+    pub fn logit(&self, x1: &Tensor, x2: &Tensor, y: &Tensor, train: bool) -> Tensor {
+        let n = x1.size()[0];
+        // One pass over both images (the body has no batch statistics, so this equals two passes).
+        let scores = self.body(&Tensor::cat(&[x1, x2], 0), train);
+        let (s1, s2) = (scores.narrow(0, 0, n), scores.narrow(0, n, n));
+        let labelled = scores.size()[1] - 1;
+        let unconditional = s1.narrow(1, 0, 1) + s2.narrow(1, 0, 1);
+        let sign = y * 2.0 - 1.0;
+        let ranked = (sign * (s1.narrow(1, 1, labelled) - s2.narrow(1, 1, labelled)))
+            .sum_dim_intlist(1, true, Kind::Float);
+        (unconditional + ranked).squeeze_dim(1)
+    }
+}
+
+/// Generator: dense 128, dense 3*3*64, reshape, transposed convs 32 (6x6), 16 (12x12), 3 (48x48), sigmoid.
+/// BatchNorm follows each activation, where the reference places it.
+#[derive(Debug)]
+pub struct Generator {
+    fc1: (Tensor, Tensor),
+    bn1: nn::BatchNorm,
+    fc2: (Tensor, Tensor),
+    bn2: nn::BatchNorm,
+    deconv1: (Tensor, Tensor),
+    bn3: nn::BatchNorm,
+    deconv2: (Tensor, Tensor),
+    bn4: nn::BatchNorm,
+    deconv3: (Tensor, Tensor),
+}
+
+/// TF BatchNorm momentum 0.9 on the running average is libtorch momentum 0.1 on the update.
+fn batch_norm_config() -> nn::BatchNormConfig {
+    nn::BatchNormConfig {
+        momentum: 0.1,
+        eps: 1e-5,
+        affine: true,
+        ..Default::default()
+    }
+}
+
+fn dense(path: &nn::Path, inputs: i64, outputs: i64) -> (Tensor, Tensor) {
+    (
+        glorot_uniform(path, "weight", &[outputs, inputs], inputs, outputs),
+        path.zeros("bias", &[outputs]),
+    )
+}
+
+/// Transposed-conv weights are (in, out, k, k) in libtorch.
+fn deconv(path: &nn::Path, inputs: i64, outputs: i64, k: i64) -> (Tensor, Tensor) {
+    let w = glorot_uniform(
+        path,
+        "weight",
+        &[inputs, outputs, k, k],
+        outputs * k * k,
+        inputs * k * k,
+    );
+    (w, path.zeros("bias", &[outputs]))
+}
+
+impl Generator {
+    pub fn new(path: nn::Path, latents: i64) -> Self {
+        Self {
+            fc1: dense(&(&path / "fc1"), latents, 128),
+            bn1: nn::batch_norm1d(&path / "bn1", 128, batch_norm_config()),
+            fc2: dense(&(&path / "fc2"), 128, 3 * 3 * 64),
+            bn2: nn::batch_norm1d(&path / "bn2", 3 * 3 * 64, batch_norm_config()),
+            deconv1: deconv(&(&path / "deconv1"), 64, 32, 3),
+            bn3: nn::batch_norm2d(&path / "bn3", 32, batch_norm_config()),
+            deconv2: deconv(&(&path / "deconv2"), 32, 16, 3),
+            bn4: nn::batch_norm2d(&path / "bn4", 16, batch_norm_config()),
+            deconv3: deconv(&(&path / "deconv3"), 16, 3, 6),
+        }
+    }
+
+    /// Images in [0, 1], NCHW 3 x 48 x 48.
+    pub fn forward(&self, z: &Tensor, train: bool) -> Tensor {
+        let h = z
+            .linear(&self.fc1.0, Some(&self.fc1.1))
+            .relu()
+            .apply_t(&self.bn1, train);
+        let h = h
+            .linear(&self.fc2.0, Some(&self.fc2.1))
+            .relu()
+            .apply_t(&self.bn2, train);
+        let h = h.view([-1, 64, 3, 3]);
+        // Output sizes as TF "SAME" transposed convs: 3 -> 6 -> 12 (k3 s2), 12 -> 48 (k6 s4).
+        let h = h
+            .conv_transpose2d(
+                &self.deconv1.0,
+                Some(&self.deconv1.1),
+                [2, 2],
+                [1, 1],
+                [1, 1],
+                1,
+                [1, 1],
+            )
+            .leaky_relu_with_slope(LEAK)
+            .apply_t(&self.bn3, train);
+        let h = h
+            .conv_transpose2d(
+                &self.deconv2.0,
+                Some(&self.deconv2.1),
+                [2, 2],
+                [1, 1],
+                [1, 1],
+                1,
+                [1, 1],
+            )
+            .leaky_relu_with_slope(LEAK)
+            .apply_t(&self.bn4, train);
+        h.conv_transpose2d(
+            &self.deconv3.0,
+            Some(&self.deconv3.1),
+            [4, 4],
+            [1, 1],
+            [0, 0],
+            1,
+            [1, 1],
+        )
+        .sigmoid()
+    }
+}
+
+/// Training settings (reference section 3.4 unless noted).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RankPairingConfig {
+    pub batch: i64,
+    pub lr: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+}
+
+impl Default for RankPairingConfig {
+    fn default() -> Self {
+        Self {
+            batch: 64,
+            lr: 1e-3,
+            beta1: 0.5,
+            beta2: 0.999,
+        }
+    }
+}
+
+/// Losses of one iteration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Losses {
+    pub discriminator: f64,
+    pub encoder: f64,
+    pub generator: f64,
+}
+
+impl Losses {
+    pub fn all_finite(&self) -> bool {
+        self.discriminator.is_finite() && self.encoder.is_finite() && self.generator.is_finite()
+    }
+}
+
+/// The three networks, each in its own VarStore with its own optimiser.
+pub struct RankPairing {
+    pub latents: i64,
+    /// Indices of the labelled factors, as a tensor for `index_select`.
+    labelled: Tensor,
+    pub generator_vs: nn::VarStore,
+    pub discriminator_vs: nn::VarStore,
+    pub encoder_vs: nn::VarStore,
+    pub generator: Generator,
+    pub discriminator: Discriminator,
+    pub encoder: Encoder,
+    pub generator_opt: Adam,
+    pub discriminator_opt: Adam,
+    pub encoder_opt: Adam,
+    config: RankPairingConfig,
+}
+
+impl std::fmt::Debug for RankPairing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RankPairing")
+            .field("latents", &self.latents)
+            .field("config", &self.config)
+            .finish_non_exhaustive()
+    }
+}
+
+impl RankPairing {
+    /// z has one dimension per factor (K); the discriminator ranks the labelled ones.
+    pub fn new(
+        factors: usize,
+        labelled: &[usize],
+        config: RankPairingConfig,
+        device: Device,
+    ) -> Self {
+        let latents = factors as i64;
+        let generator_vs = nn::VarStore::new(device);
+        let discriminator_vs = nn::VarStore::new(device);
+        let encoder_vs = nn::VarStore::new(device);
+        let generator = Generator::new(generator_vs.root(), latents);
+        let discriminator = Discriminator::new(discriminator_vs.root(), labelled.len() as i64);
+        let encoder = Encoder::new(encoder_vs.root(), latents);
+        let opt = |vs: &nn::VarStore| Adam::new(vs, config.lr, config.beta1, config.beta2);
+        let labelled_idx: Vec<i64> = labelled.iter().map(|&i| i as i64).collect();
+        Self {
+            latents,
+            labelled: Tensor::from_slice(&labelled_idx).to_device(device),
+            generator_opt: opt(&generator_vs),
+            discriminator_opt: opt(&discriminator_vs),
+            encoder_opt: opt(&encoder_vs),
+            generator_vs,
+            discriminator_vs,
+            encoder_vs,
+            generator,
+            discriminator,
+            encoder,
+            config,
+        }
+    }
+
+    fn fake_pairs(&self, n: i64) -> (Tensor, Tensor, Tensor) {
+        let device = self.encoder_vs.device();
+        let z1 = Tensor::randn([n, self.latents], (Kind::Float, device));
+        let z2 = Tensor::randn([n, self.latents], (Kind::Float, device));
+        let y = z1
+            .index_select(1, &self.labelled)
+            .lt_tensor(&z2.index_select(1, &self.labelled))
+            .to_kind(Kind::Float);
+        (z1, z2, y)
+    }
+
+    /// One iteration on a real batch: x1, x2 images in [0, 1] (NCHW), y their labels on the labelled
+    /// factors (float 0/1, B x y_dim). Step A updates D and E (generator output detached), step B G.
+    pub fn train_step(&mut self, x1: &Tensor, x2: &Tensor, y: &Tensor) -> Losses {
+        let n = x1.size()[0];
+        let device = x1.device();
+
+        // Step A: discriminator on real vs fake pairs; encoder recovers z1 from G(z1).
+        let (z1, z2, y_fake) = self.fake_pairs(n);
+        let fake1 = self.generator.forward(&z1, true).detach();
+        let fake2 = self.generator.forward(&z2, true).detach();
+        let real_logit = self.discriminator.logit(x1, x2, y, true);
+        let fake_logit = self.discriminator.logit(&fake1, &fake2, &y_fake, true);
+        let logits = Tensor::cat(&[real_logit, fake_logit], 0);
+        let targets = Tensor::cat(
+            &[
+                Tensor::ones([n], (Kind::Float, device)),
+                Tensor::zeros([n], (Kind::Float, device)),
+            ],
+            0,
+        );
+        let d_loss = logits.binary_cross_entropy_with_logits::<Tensor>(
+            &targets,
+            None,
+            None,
+            Reduction::Mean,
+        );
+        let (mean, std) = self.encoder.forward(&fake1, true);
+        let e_loss = gaussian_nll(&z1, &mean, &std);
+        self.discriminator_opt.backward_step(&d_loss);
+        self.encoder_opt.backward_step(&e_loss);
+
+        // Step B: generator, non-saturating.
+        let (z1, z2, y_fake) = self.fake_pairs(n);
+        let g1 = self.generator.forward(&z1, true);
+        let g2 = self.generator.forward(&z2, true);
+        let logit = self.discriminator.logit(&g1, &g2, &y_fake, true);
+        let g_loss = logit.binary_cross_entropy_with_logits::<Tensor>(
+            &Tensor::ones([n], (Kind::Float, device)),
+            None,
+            None,
+            Reduction::Mean,
+        );
+        self.generator_opt.backward_step(&g_loss);
+
+        Losses {
+            discriminator: d_loss.double_value(&[]),
+            encoder: e_loss.double_value(&[]),
+            generator: g_loss.double_value(&[]),
+        }
+    }
+
+    /// Encoder means for images in [0, 1] (NCHW), evaluated in batches without gradients.
+    pub fn encode(&self, images: &Tensor) -> Tensor {
+        encode_means(&self.encoder, images)
+    }
+
+    pub fn config(&self) -> &RankPairingConfig {
+        &self.config
+    }
+}
+
+/// Encoder means in batches of 256, no gradients, evaluation mode.
+pub fn encode_means(encoder: &Encoder, images: &Tensor) -> Tensor {
+    tch::no_grad(|| {
+        let n = images.size()[0];
+        let chunks: Vec<Tensor> = (0..n)
+            .step_by(256)
+            .map(|start| {
+                encoder
+                    .forward(&images.narrow(0, start, (n - start).min(256)), false)
+                    .0
+            })
+            .collect();
+        Tensor::cat(&chunks, 0)
+    })
+}
+
+/// -mean over the batch of log N(z; mean, diag std^2), summed over dimensions.
+fn gaussian_nll(z: &Tensor, mean: &Tensor, std: &Tensor) -> Tensor {
+    let half_log_two_pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+    let per_dim = ((z - mean) / std).square() * 0.5 + std.log() + half_log_two_pi;
+    per_dim
+        .sum_dim_intlist(1, false, Kind::Float)
+        .mean(Kind::Float)
+}
+
+/// uint8 NHWC images (M x 48 x 48 x 3) as float NCHW in [0, 1].
+pub fn images_to_tensor(images: &[u8], device: Device) -> Tensor {
+    let n = (images.len() / (48 * 48 * 3)) as i64;
+    Tensor::from_slice(images)
+        .view([n, 48, 48, 3])
+        .permute([0, 3, 1, 2])
+        .to_kind(Kind::Float)
+        .to_device(device)
+        / 255.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shapes_follow_the_reference_architecture() {
+        tch::manual_seed(0);
+        let model = RankPairing::new(4, &[0, 1, 2, 3], RankPairingConfig::default(), Device::Cpu);
+        let z = Tensor::randn([5, 4], (Kind::Float, Device::Cpu));
+        let images = model.generator.forward(&z, true);
+        assert_eq!(images.size(), [5, 3, 48, 48]);
+        let (lo, hi) = (
+            images.min().double_value(&[]),
+            images.max().double_value(&[]),
+        );
+        assert!((0.0..=1.0).contains(&lo) && (0.0..=1.0).contains(&hi));
+        let (mean, std) = model.encoder.forward(&images, false);
+        assert_eq!(mean.size(), [5, 4]);
+        assert!(std.min().double_value(&[]) > 0.0);
+        let y = Tensor::ones([5, 4], (Kind::Float, Device::Cpu));
+        assert_eq!(
+            model
+                .discriminator
+                .logit(&images, &images, &y, false)
+                .size(),
+            [5]
+        );
+        let params = |vs: &nn::VarStore| {
+            vs.trainable_variables()
+                .iter()
+                .map(|t| t.numel())
+                .sum::<usize>()
+        };
+        // Encoder: convs 3->32->32->64->64 (k4, with bias), 576->128, 128->8.
+        let encoder = (3 * 32 + 32 * 32 + 32 * 64 + 64 * 64) * 16
+            + 32
+            + 32
+            + 64
+            + 64
+            + 576 * 128
+            + 128
+            + 128 * 8
+            + 8;
+        assert_eq!(params(&model.encoder_vs), encoder);
+    }
+
+    #[test]
+    fn discriminator_logit_uses_the_rank_labels() {
+        tch::manual_seed(0);
+        let model = RankPairing::new(2, &[1], RankPairingConfig::default(), Device::Cpu);
+        let a = Tensor::rand([3, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let b = Tensor::rand([3, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let ones = Tensor::ones([3, 1], (Kind::Float, Device::Cpu));
+        let zeros = Tensor::zeros([3, 1], (Kind::Float, Device::Cpu));
+        // Swapping the images is the same as flipping the label.
+        let l1 = model.discriminator.logit(&a, &b, &ones, false);
+        let l2 = model.discriminator.logit(&b, &a, &zeros, false);
+        assert!(l1.allclose(&l2, 1e-5, 1e-6, false));
+        assert!(!l1.allclose(
+            &model.discriminator.logit(&a, &b, &zeros, false),
+            1e-5,
+            1e-6,
+            false
+        ));
+    }
+
+    #[test]
+    fn training_steps_run_and_move_every_network() {
+        tch::manual_seed(0);
+        let mut model = RankPairing::new(
+            3,
+            &[0, 2],
+            RankPairingConfig {
+                batch: 8,
+                ..Default::default()
+            },
+            Device::Cpu,
+        );
+        let snapshot = |vs: &nn::VarStore| {
+            vs.trainable_variables()
+                .iter()
+                .map(|t| t.copy())
+                .collect::<Vec<_>>()
+        };
+        let before = [
+            snapshot(&model.generator_vs),
+            snapshot(&model.discriminator_vs),
+            snapshot(&model.encoder_vs),
+        ];
+        let x1 = Tensor::rand([8, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let x2 = Tensor::rand([8, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let y = Tensor::from_slice(&[
+            1f32, 0., 0., 1., 1., 1., 0., 0., 1., 0., 0., 1., 1., 1., 0., 0.,
+        ])
+        .view([8, 2]);
+        for _ in 0..3 {
+            assert!(model.train_step(&x1, &x2, &y).all_finite());
+        }
+        let after = [
+            snapshot(&model.generator_vs),
+            snapshot(&model.discriminator_vs),
+            snapshot(&model.encoder_vs),
+        ];
+        for (net, (b, a)) in ["generator", "discriminator", "encoder"]
+            .iter()
+            .zip(before.iter().zip(&after))
+        {
+            assert!(
+                b.iter().zip(a).all(|(x, y)| !x.equal(y)),
+                "every {net} variable changes"
+            );
+        }
+    }
+}

@@ -1,0 +1,180 @@
+//! Spectral normalisation (Miyato et al. 2018), which libtorch's C++ API does not provide: the weight is
+//! divided by an estimate of its largest singular value, refined by one power iteration per training
+//! forward pass with persistent vectors `u` and `v` stored beside the weight (not trained). Evaluation
+//! uses the stored vectors without iterating, so it is deterministic and changes nothing.
+
+use tch::{nn, Kind, Tensor};
+
+use crate::init::glorot_uniform;
+
+/// A weight of shape `(out, ...)` under spectral normalisation, viewed as an `out x rest` matrix.
+#[derive(Debug)]
+pub struct SpectralWeight {
+    weight: Tensor,
+    u: Tensor,
+    v: Tensor,
+}
+
+const EPS: f64 = 1e-12;
+
+fn l2_normalise(x: &Tensor) -> Tensor {
+    x / (x.norm() + EPS)
+}
+
+impl SpectralWeight {
+    pub fn new(path: &nn::Path, shape: &[i64], fan_in: i64, fan_out: i64) -> Self {
+        let weight = glorot_uniform(path, "weight", shape, fan_in, fan_out);
+        let rows = shape[0];
+        let cols: i64 = shape[1..].iter().product();
+        let mut u = path.zeros_no_train("sn_u", &[rows]);
+        let mut v = path.zeros_no_train("sn_v", &[cols]);
+        tch::no_grad(|| {
+            u.copy_(&l2_normalise(&Tensor::randn(
+                [rows],
+                (Kind::Float, path.device()),
+            )));
+            v.copy_(&l2_normalise(&Tensor::randn(
+                [cols],
+                (Kind::Float, path.device()),
+            )));
+        });
+        Self { weight, u, v }
+    }
+
+    /// Current estimate of the largest singular value (from the stored vectors).
+    pub fn sigma(&self) -> f64 {
+        tch::no_grad(|| {
+            self.u
+                .dot(&self.weight.flatten(1, -1).mv(&self.v))
+                .double_value(&[])
+        })
+    }
+
+    /// `W / sigma`. With `train`, first one power iteration updates the stored `u` and `v`.
+    pub fn normalised(&self, train: bool) -> Tensor {
+        let matrix = self.weight.flatten(1, -1);
+        if train {
+            tch::no_grad(|| {
+                let v = l2_normalise(&matrix.tr().mv(&self.u));
+                let u = l2_normalise(&matrix.mv(&v));
+                self.v.shallow_clone().copy_(&v);
+                self.u.shallow_clone().copy_(&u);
+            });
+        }
+        // The gradient flows through W in both numerator and sigma, as in the reference implementations.
+        // Copies of u and v enter the graph: the stored ones change in place at the next training forward,
+        // which may come before this graph's backward pass (the discriminator sees two batches per step).
+        let sigma = self.u.copy().dot(&matrix.mv(&self.v.copy()));
+        &self.weight / sigma
+    }
+}
+
+/// A spectrally normalised dense layer.
+#[derive(Debug)]
+pub struct SnLinear {
+    weight: SpectralWeight,
+    bias: Option<Tensor>,
+}
+
+impl SnLinear {
+    pub fn new(path: nn::Path, inputs: i64, outputs: i64, bias: bool) -> Self {
+        let weight = SpectralWeight::new(&path, &[outputs, inputs], inputs, outputs);
+        let bias = bias.then(|| path.zeros("bias", &[outputs]));
+        Self { weight, bias }
+    }
+
+    pub fn forward(&self, x: &Tensor, train: bool) -> Tensor {
+        x.linear(&self.weight.normalised(train), self.bias.as_ref())
+    }
+
+    pub fn spectral(&self) -> &SpectralWeight {
+        &self.weight
+    }
+}
+
+/// A spectrally normalised 4x4, stride-2 convolution with TF "SAME" padding (48 -> 24 -> 12 -> 6 -> 3).
+#[derive(Debug)]
+pub struct SnConv {
+    weight: SpectralWeight,
+    bias: Tensor,
+}
+
+impl SnConv {
+    pub const KERNEL: i64 = 4;
+
+    pub fn new(path: nn::Path, inputs: i64, outputs: i64) -> Self {
+        let k = Self::KERNEL;
+        let weight = SpectralWeight::new(
+            &path,
+            &[outputs, inputs, k, k],
+            inputs * k * k,
+            outputs * k * k,
+        );
+        let bias = path.zeros("bias", &[outputs]);
+        Self { weight, bias }
+    }
+
+    pub fn forward(&self, x: &Tensor, train: bool) -> Tensor {
+        // For k = 4, s = 2 and an even input, SAME pads one pixel on each side.
+        x.conv2d(
+            &self.weight.normalised(train),
+            Some(&self.bias),
+            [2, 2],
+            [1, 1],
+            [1, 1],
+            1,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::Device;
+
+    fn top_singular_value(w: &Tensor) -> f64 {
+        w.matmul(&w.tr())
+            .linalg_eigvalsh("L")
+            .max()
+            .double_value(&[])
+            .sqrt()
+    }
+
+    #[test]
+    fn power_iteration_converges_to_the_top_singular_value() {
+        tch::manual_seed(0);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let layer = SnLinear::new(vs.root() / "fc", 20, 30, true);
+        let exact = tch::no_grad(|| {
+            let w = vs.variables()["fc.weight"].shallow_clone();
+            top_singular_value(&w)
+        });
+        for _ in 0..50 {
+            let _ = layer.forward(&Tensor::zeros([1, 20], (Kind::Float, Device::Cpu)), true);
+        }
+        assert!(
+            (layer.spectral().sigma() - exact).abs() < 1e-3 * exact,
+            "{} vs {exact}",
+            layer.spectral().sigma()
+        );
+        // Normalised, the top singular value is 1.
+        let top = tch::no_grad(|| top_singular_value(&layer.spectral().normalised(false)));
+        assert!((top - 1.0).abs() < 1e-3, "{top}");
+    }
+
+    #[test]
+    fn evaluation_leaves_the_estimate_untouched() {
+        tch::manual_seed(1);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let conv = SnConv::new(vs.root() / "c", 3, 8);
+        let x = Tensor::rand([2, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let before = conv.weight.sigma();
+        let a = conv.forward(&x, false);
+        let b = conv.forward(&x, false);
+        assert!(a.equal(&b));
+        assert_eq!(before, conv.weight.sigma());
+        assert_eq!(a.size(), [2, 8, 24, 24]);
+        let _ = conv.forward(&x, true);
+        assert_ne!(before, conv.weight.sigma());
+    }
+}
