@@ -3,6 +3,8 @@
 //! ```text
 //! wsc envs
 //! wsc dataset --env push3 --images 512 --pairs 4096 --out data/push3
+//! wsc disentangle --data data/push3 --out models/push3 --iters 100000
+//! wsc encode --model models/push3 --data data/push3/eval.npz --out eval_latents.npy
 //! wsc bench env --env push1 --steps 2000
 //! ```
 
@@ -11,6 +13,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod commands;
+mod plot;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -29,6 +32,10 @@ enum Command {
     Envs(commands::envs::Args),
     /// Render a weakly-labelled dataset: train.npz, eval.npz and preview.png.
     Dataset(commands::dataset::Args),
+    /// Learn the disentangled encoder (Shu et al. rank pairing) from a weakly-labelled dataset.
+    Disentangle(commands::disentangle::Args),
+    /// Encode a dataset's images with a trained encoder (mean latents, float32 .npy).
+    Encode(commands::encode::Args),
     /// Benchmarks that print their figure next to a baseline run in the same invocation.
     #[command(subcommand)]
     Bench(commands::bench::Bench),
@@ -56,6 +63,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Envs(args) => commands::envs::run(args),
         Command::Dataset(args) => commands::dataset::run(args),
+        Command::Disentangle(args) => commands::disentangle::run(args),
+        Command::Encode(args) => commands::encode::run(args),
         Command::Bench(bench) => commands::bench::run(bench),
     }
 }

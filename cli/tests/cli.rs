@@ -326,3 +326,110 @@ fn env_benchmark_runs_against_the_python_baseline() {
         assert!(ratio > 0.0, "{line}");
     }
 }
+
+#[test]
+fn disentangle_then_encode_reproduces_the_recorded_correlations() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let model = dir.path().join("model");
+    let o = wsc(&[
+        "dataset",
+        "--env",
+        "push1",
+        "--images",
+        "40",
+        "--pairs",
+        "300",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = wsc(&[
+        "disentangle",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+        "--iters",
+        "4",
+        "--eval-every",
+        "2",
+        "--checkpoint-every",
+        "2",
+        "--threads",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for file in [
+        "encoder.safetensors",
+        "z_range.json",
+        "metrics.json",
+        "metrics.jsonl",
+        "correlation.png",
+        "model.json",
+    ] {
+        assert!(model.join(file).exists(), "{file}");
+    }
+    let latents = dir.path().join("eval_latents.npy");
+    let o = wsc(&[
+        "encode",
+        "--model",
+        model.to_str().unwrap(),
+        "--data",
+        data.join("eval.npz").to_str().unwrap(),
+        "--out",
+        latents.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = numpy_check(
+        r#"
+import sys, json, numpy as np
+d = sys.argv[1]
+z = np.load(f"{d}/eval_latents.npy")
+f = np.load(f"{d}/data/eval.npz")["factors"]
+assert z.dtype == np.float32 and z.shape == f.shape, (z.dtype, z.shape, f.shape)
+recorded = json.load(open(f"{d}/model/metrics.json"))["pearson_eval"]
+names = list(np.load(f"{d}/data/eval.npz")["factor_names"])
+for k, name in enumerate(names):
+    r = np.corrcoef(z[:, k], f[:, k])[0, 1]
+    assert abs(r - recorded[name]) < 1e-4, (name, r, recorded[name])
+print("ok", len(names))
+"#,
+        dir.path(),
+    );
+    assert!(report.contains("ok 4"), "{report}");
+
+    // Resuming to a larger budget continues from the checkpoint.
+    let o = wsc(&[
+        "disentangle",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+        "--iters",
+        "6",
+        "--eval-every",
+        "2",
+        "--threads",
+        "1",
+        "--resume",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lines = std::fs::read_to_string(model.join("metrics.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 3, "{lines}");
+}
+
+#[test]
+fn disentangle_names_a_damaged_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("train.npz"), b"not an archive").unwrap();
+    let o = wsc(&[
+        "disentangle",
+        "--data",
+        dir.path().to_str().unwrap(),
+        "--out",
+        dir.path().join("m").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("train.npz"), "{}", stderr(&o));
+}

@@ -3,6 +3,7 @@
 //! * [`rank_pairing`]: the Shu et al. rank-pairing GAN and its encoder, which learn the disentangled
 //!   representation e(s) from weak pairwise labels.
 //! * [`spectral_norm`]: spectral normalisation with a persistent power iteration (libtorch has none).
+//! * [`disentangle`]: the `wsc disentangle` training run: evaluation, checkpoints, outputs.
 //! * [`adam`]: Adam whose state can be checkpointed, so training resumes exactly.
 //! * [`metrics`]: Pearson correlations between latents and factors.
 //! * [`weights`]: VarStore <-> wire [`Weights`](wsc_proto::messages::Weights) conversion.
@@ -16,6 +17,7 @@
 //! ```
 
 pub mod adam;
+pub mod disentangle;
 pub mod init;
 pub mod metrics;
 pub mod rank_pairing;

@@ -396,6 +396,17 @@ impl RankPairing {
         encode_means(&self.encoder, images)
     }
 
+    /// Whether every variable of the three networks is finite.
+    pub fn weights_finite(&self) -> bool {
+        [&self.generator_vs, &self.discriminator_vs, &self.encoder_vs]
+            .iter()
+            .all(|vs| {
+                vs.variables()
+                    .values()
+                    .all(|t| t.isfinite().all().int64_value(&[]) == 1)
+            })
+    }
+
     pub fn config(&self) -> &RankPairingConfig {
         &self.config
     }

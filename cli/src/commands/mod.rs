@@ -2,4 +2,6 @@
 
 pub mod bench;
 pub mod dataset;
+pub mod disentangle;
+pub mod encode;
 pub mod envs;

@@ -1,0 +1,542 @@
+//! Training the rank-pairing model on a weakly-labelled dataset (`wsc disentangle`), with periodic
+//! evaluation, checkpoints that resume exactly, and the outputs the RL phase needs.
+//!
+//! Each iteration draws 64 pairs uniformly, with replacement, from the dataset's fixed set of N labelled
+//! pairs, so the model sees exactly the label budget `wsc dataset --pairs N` produced and nothing else.
+//!
+//! Files in the output folder:
+//! * `model.json`: what the model is (kind, latent size, factor names, indices I, iterations trained);
+//! * `encoder.safetensors`: the encoder's weights (PyTorch users can load them with `safetensors`);
+//! * `z_range.json`: per-dimension min and max of the encoder mean over the training images;
+//! * `metrics.json`: Pearson correlation of latent k with factor k, train and eval, at the end;
+//! * `metrics.jsonl`: the same, with losses and speed, every `eval_every` iterations;
+//! * `checkpoint/`: all three networks, their optimisers and the sampler state, every `checkpoint_every`.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tch::{Device, Kind, Tensor};
+
+use crate::metrics::diagonal_correlations;
+use crate::rank_pairing::{
+    encode_means, images_to_tensor, Encoder, Losses, RankPairing, RankPairingConfig,
+};
+
+#[derive(Debug, thiserror::Error)]
+pub enum DisentangleError {
+    #[error("{0}")]
+    Data(String),
+    #[error("training became {what} at iteration {iteration} (discriminator {d}, encoder {e}, generator {g}); the last good checkpoint is {checkpoint}")]
+    NonFinite {
+        what: &'static str,
+        iteration: u64,
+        d: f64,
+        e: f64,
+        g: f64,
+        checkpoint: String,
+    },
+    #[error("cannot resume: {0}")]
+    Resume(String),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {source}")]
+    Torch {
+        path: PathBuf,
+        source: tch::TchError,
+    },
+    #[error("{path}: {source}")]
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> DisentangleError + '_ {
+    move |source| DisentangleError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn torch(path: &Path) -> impl FnOnce(tch::TchError) -> DisentangleError + '_ {
+    move |source| DisentangleError::Torch {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Images and what is known about them. Images are M x 48 x 48 x 3 uint8; factors M x K.
+#[derive(Debug, Clone, Copy)]
+pub struct ImagesWithFactors<'a> {
+    pub images: &'a [u8],
+    pub factors: &'a [f32],
+}
+
+/// The weak supervision: pairs of image indices and their N x K labels, with the labelled factors.
+#[derive(Debug, Clone, Copy)]
+pub struct RankLabels<'a> {
+    pub pairs: &'a [[usize; 2]],
+    pub labels: &'a [u8],
+    pub labelled: &'a [bool],
+}
+
+/// How long and how to train.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DisentangleConfig {
+    /// Total iterations (reference: 1e5).
+    pub iters: u64,
+    pub seed: u64,
+    /// Pearson evaluation and a metrics.jsonl line every this many iterations (reference: 1000).
+    pub eval_every: u64,
+    pub checkpoint_every: u64,
+    pub factor_names: Vec<String>,
+    pub interest: Vec<usize>,
+    pub model: RankPairingConfig,
+}
+
+/// One evaluation record (a line of metrics.jsonl).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalRecord {
+    pub iteration: u64,
+    pub discriminator_loss: f64,
+    pub encoder_loss: f64,
+    pub generator_loss: f64,
+    pub iterations_per_second: f64,
+    /// Pearson(latent k, factor k) per factor; NaN (null in JSON) for constant factors.
+    pub pearson_train: Vec<Option<f64>>,
+    pub pearson_eval: Vec<Option<f64>>,
+}
+
+/// What is reported while training runs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    Iteration { iteration: u64, losses: Losses },
+    Evaluated(EvalRecord),
+    Checkpoint { iteration: u64 },
+}
+
+/// `model.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelInfo {
+    /// "rank_pairing".
+    pub kind: String,
+    pub latents: usize,
+    pub factor_names: Vec<String>,
+    pub interest: Vec<usize>,
+    pub iterations: u64,
+}
+
+/// One dimension of `z_range.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LatentRange {
+    pub index: usize,
+    pub factor: String,
+    pub min: f32,
+    pub max: f32,
+    /// Whether this dimension is one of the factors of interest I (the goal space).
+    pub interest: bool,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct CheckpointState {
+    iteration: u64,
+    seed: u64,
+    sampler_word_pos: u128,
+}
+
+const CHECKPOINT: &str = "checkpoint";
+
+/// Trains, evaluating on `eval`; with `resume`, continues from `out/checkpoint`.
+pub fn train(
+    config: &DisentangleConfig,
+    train: ImagesWithFactors,
+    labels: RankLabels,
+    eval: ImagesWithFactors,
+    out: &Path,
+    resume: bool,
+    mut on_event: impl FnMut(Event),
+) -> Result<EvalRecord, DisentangleError> {
+    let k = labels.labelled.len();
+    check_inputs(config, &train, &labels, &eval, k)?;
+    fs::create_dir_all(out).map_err(io(out))?;
+    let device = Device::Cpu;
+    let labelled: Vec<usize> = (0..k).filter(|&i| labels.labelled[i]).collect();
+    tch::manual_seed(config.seed as i64);
+    let mut model = RankPairing::new(k, &labelled, config.model.clone(), device);
+    let train_images = images_to_tensor(train.images, device);
+    let eval_images = images_to_tensor(eval.images, device);
+    let label_rows: Vec<f32> = labels
+        .labels
+        .chunks_exact(k)
+        .flat_map(|row| labelled.iter().map(move |&j| f32::from(row[j])))
+        .collect();
+    let label_tensor =
+        Tensor::from_slice(&label_rows).view([labels.pairs.len() as i64, labelled.len() as i64]);
+
+    let mut sampler = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut start = 0;
+    let checkpoint_dir = out.join(CHECKPOINT);
+    if resume {
+        let state = load_checkpoint(&mut model, &checkpoint_dir)?;
+        if state.seed != config.seed {
+            return Err(DisentangleError::Resume(format!(
+                "the checkpoint was trained with --seed {}, not {}",
+                state.seed, config.seed
+            )));
+        }
+        sampler.set_word_pos(state.sampler_word_pos);
+        start = state.iteration;
+    }
+    let jsonl_path = out.join("metrics.jsonl");
+    let mut jsonl = fs::OpenOptions::new()
+        .create(true)
+        .append(resume)
+        .write(true)
+        .truncate(!resume)
+        .open(&jsonl_path)
+        .map_err(io(&jsonl_path))?;
+
+    let batch = config.model.batch;
+    let mut last = Losses {
+        discriminator: f64::NAN,
+        encoder: f64::NAN,
+        generator: f64::NAN,
+    };
+    let mut window_start = (Instant::now(), start);
+    let mut record = None;
+    for iteration in start + 1..=config.iters {
+        // Torch's generator is reseeded per iteration, so a resumed run draws the same z as an
+        // uninterrupted one.
+        tch::manual_seed((config.seed.wrapping_mul(1_000_003) ^ iteration) as i64);
+        let picks: Vec<i64> = (0..batch)
+            .map(|_| sampler.gen_range(0..labels.pairs.len()) as i64)
+            .collect();
+        let first: Vec<i64> = picks
+            .iter()
+            .map(|&p| labels.pairs[p as usize][0] as i64)
+            .collect();
+        let second: Vec<i64> = picks
+            .iter()
+            .map(|&p| labels.pairs[p as usize][1] as i64)
+            .collect();
+        let x1 = train_images.index_select(0, &Tensor::from_slice(&first));
+        let x2 = train_images.index_select(0, &Tensor::from_slice(&second));
+        let y = label_tensor.index_select(0, &Tensor::from_slice(&picks));
+        let losses = model.train_step(&x1, &x2, &y);
+        if !losses.all_finite() {
+            let what = if [losses.discriminator, losses.encoder, losses.generator]
+                .iter()
+                .any(|v| v.is_nan())
+            {
+                "NaN"
+            } else {
+                "infinite"
+            };
+            return Err(DisentangleError::NonFinite {
+                what,
+                iteration,
+                d: losses.discriminator,
+                e: losses.encoder,
+                g: losses.generator,
+                checkpoint: checkpoint_dir.display().to_string(),
+            });
+        }
+        last = losses;
+        on_event(Event::Iteration { iteration, losses });
+        if iteration % config.eval_every == 0 || iteration == config.iters {
+            let (t0, i0) = window_start;
+            let speed = (iteration - i0) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+            let r = evaluate(
+                &model.encoder,
+                &train_images,
+                train.factors,
+                &eval_images,
+                eval.factors,
+                k,
+                iteration,
+                losses,
+                speed,
+            );
+            writeln!(jsonl, "{}", serde_json::to_string(&r).unwrap_or_default())
+                .map_err(io(&jsonl_path))?;
+            on_event(Event::Evaluated(r.clone()));
+            record = Some(r);
+            window_start = (Instant::now(), iteration);
+        }
+        if iteration % config.checkpoint_every == 0 || iteration == config.iters {
+            // A checkpoint must be worth resuming from: weights that went NaN in the last update are not.
+            if !model.weights_finite() {
+                return Err(DisentangleError::NonFinite {
+                    what: "non-finite in the weights",
+                    iteration,
+                    d: losses.discriminator,
+                    e: losses.encoder,
+                    g: losses.generator,
+                    checkpoint: checkpoint_dir.display().to_string(),
+                });
+            }
+            let state = CheckpointState {
+                iteration,
+                seed: config.seed,
+                sampler_word_pos: sampler.get_word_pos(),
+            };
+            save_checkpoint(&model, &state, &checkpoint_dir)?;
+            on_event(Event::Checkpoint { iteration });
+        }
+    }
+    let record = match record {
+        Some(r) => r,
+        // Resumed at or past the requested budget: evaluate what the checkpoint holds.
+        None => evaluate(
+            &model.encoder,
+            &train_images,
+            train.factors,
+            &eval_images,
+            eval.factors,
+            k,
+            start,
+            last,
+            0.0,
+        ),
+    };
+    write_outputs(
+        config,
+        &model,
+        &train_images,
+        &record,
+        out,
+        start.max(config.iters),
+    )?;
+    Ok(record)
+}
+
+fn check_inputs(
+    config: &DisentangleConfig,
+    train: &ImagesWithFactors,
+    labels: &RankLabels,
+    eval: &ImagesWithFactors,
+    k: usize,
+) -> Result<(), DisentangleError> {
+    let bad = |m: String| Err(DisentangleError::Data(m));
+    if config.iters == 0 || config.eval_every == 0 || config.checkpoint_every == 0 {
+        return bad(
+            "--iters and the evaluation and checkpoint intervals must be at least 1".into(),
+        );
+    }
+    if !labels.labelled.iter().any(|&l| l) {
+        return bad("no factor is labelled: the rank-pairing model needs at least one".into());
+    }
+    if labels.pairs.is_empty() {
+        return bad("the dataset has no labelled pairs".into());
+    }
+    for (name, set) in [("train", train), ("eval", eval)] {
+        if set.factors.len() * 48 * 48 * 3 != set.images.len() * k {
+            return bad(format!(
+                "{name} set: images and factors disagree on the image count"
+            ));
+        }
+    }
+    if config.factor_names.len() != k || config.interest.iter().any(|&i| i >= k) {
+        return bad(format!(
+            "factor names or indices I do not match the {k} factors"
+        ));
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn evaluate(
+    encoder: &Encoder,
+    train_images: &Tensor,
+    train_factors: &[f32],
+    eval_images: &Tensor,
+    eval_factors: &[f32],
+    k: usize,
+    iteration: u64,
+    losses: Losses,
+    speed: f64,
+) -> EvalRecord {
+    let correlations = |images: &Tensor, factors: &[f32]| {
+        let means = encode_means(encoder, images)
+            .to_kind(Kind::Float)
+            .flatten(0, -1);
+        let means = Vec::<f32>::try_from(&means).unwrap_or_default();
+        diagonal_correlations(&means, factors, k)
+            .into_iter()
+            .map(|c| c.is_finite().then_some(c))
+            .collect()
+    };
+    EvalRecord {
+        iteration,
+        discriminator_loss: losses.discriminator,
+        encoder_loss: losses.encoder,
+        generator_loss: losses.generator,
+        iterations_per_second: speed,
+        pearson_train: correlations(train_images, train_factors),
+        pearson_eval: correlations(eval_images, eval_factors),
+    }
+}
+
+fn write_json(path: &Path, value: &impl Serialize) -> Result<(), DisentangleError> {
+    let text = serde_json::to_string_pretty(value).map_err(|source| DisentangleError::Json {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let partial = path.with_extension("json.partial");
+    fs::write(&partial, text).map_err(io(&partial))?;
+    fs::rename(&partial, path).map_err(io(path))
+}
+
+fn write_outputs(
+    config: &DisentangleConfig,
+    model: &RankPairing,
+    train_images: &Tensor,
+    record: &EvalRecord,
+    out: &Path,
+    iterations: u64,
+) -> Result<(), DisentangleError> {
+    let encoder_path = out.join("encoder.safetensors");
+    model
+        .encoder_vs
+        .save(&encoder_path)
+        .map_err(torch(&encoder_path))?;
+    let k = config.factor_names.len();
+    let means = encode_means(&model.encoder, train_images);
+    let lo = Vec::<f32>::try_from(&means.amin(0, false)).unwrap_or_default();
+    let hi = Vec::<f32>::try_from(&means.amax(0, false)).unwrap_or_default();
+    let ranges: Vec<LatentRange> = (0..k)
+        .map(|i| LatentRange {
+            index: i,
+            factor: config.factor_names[i].clone(),
+            min: lo[i],
+            max: hi[i],
+            interest: config.interest.contains(&i),
+        })
+        .collect();
+    write_json(
+        &out.join("z_range.json"),
+        &serde_json::json!({ "interest": config.interest, "dims": ranges }),
+    )?;
+    let named = |values: &[Option<f64>]| -> serde_json::Map<String, serde_json::Value> {
+        config
+            .factor_names
+            .iter()
+            .cloned()
+            .zip(values.iter().map(|v| serde_json::json!(v)))
+            .collect()
+    };
+    write_json(
+        &out.join("metrics.json"),
+        &serde_json::json!({
+            "iteration": record.iteration,
+            "pearson_train": named(&record.pearson_train),
+            "pearson_eval": named(&record.pearson_eval),
+        }),
+    )?;
+    let info = ModelInfo {
+        kind: "rank_pairing".into(),
+        latents: k,
+        factor_names: config.factor_names.clone(),
+        interest: config.interest.clone(),
+        iterations,
+    };
+    write_json(&out.join("model.json"), &info)
+}
+
+fn save_checkpoint(
+    model: &RankPairing,
+    state: &CheckpointState,
+    dir: &Path,
+) -> Result<(), DisentangleError> {
+    // Written next to the live checkpoint and swapped in, so a crash mid-save keeps the previous one.
+    let partial = dir.with_extension("partial");
+    let _ = fs::remove_dir_all(&partial);
+    fs::create_dir_all(&partial).map_err(io(&partial))?;
+    for (name, vs) in [
+        ("generator", &model.generator_vs),
+        ("discriminator", &model.discriminator_vs),
+        ("encoder", &model.encoder_vs),
+    ] {
+        let p = partial.join(format!("{name}.safetensors"));
+        vs.save(&p).map_err(torch(&p))?;
+    }
+    for (name, opt) in [
+        ("generator", &model.generator_opt),
+        ("discriminator", &model.discriminator_opt),
+        ("encoder", &model.encoder_opt),
+    ] {
+        let p = partial.join(format!("{name}.adam.safetensors"));
+        opt.save(&p).map_err(torch(&p))?;
+    }
+    write_json(&partial.join("state.json"), state)?;
+    let old = dir.with_extension("old");
+    let _ = fs::remove_dir_all(&old);
+    if dir.exists() {
+        fs::rename(dir, &old).map_err(io(dir))?;
+    }
+    fs::rename(&partial, dir).map_err(io(dir))?;
+    let _ = fs::remove_dir_all(&old);
+    Ok(())
+}
+
+fn load_checkpoint(
+    model: &mut RankPairing,
+    dir: &Path,
+) -> Result<CheckpointState, DisentangleError> {
+    let state_path = dir.join("state.json");
+    let text = fs::read_to_string(&state_path)
+        .map_err(|e| DisentangleError::Resume(format!("{}: {e}", state_path.display())))?;
+    let state: CheckpointState = serde_json::from_str(&text)
+        .map_err(|e| DisentangleError::Resume(format!("{}: {e}", state_path.display())))?;
+    let resume_err =
+        |p: &Path, e: tch::TchError| DisentangleError::Resume(format!("{}: {e}", p.display()));
+    for (name, vs) in [
+        ("generator", &mut model.generator_vs),
+        ("discriminator", &mut model.discriminator_vs),
+        ("encoder", &mut model.encoder_vs),
+    ] {
+        let p = dir.join(format!("{name}.safetensors"));
+        vs.load(&p).map_err(|e| resume_err(&p, e))?;
+    }
+    for (name, opt) in [
+        ("generator", &mut model.generator_opt),
+        ("discriminator", &mut model.discriminator_opt),
+        ("encoder", &mut model.encoder_opt),
+    ] {
+        let p = dir.join(format!("{name}.adam.safetensors"));
+        opt.load(&p).map_err(|e| resume_err(&p, e))?;
+    }
+    Ok(state)
+}
+
+/// Loads a trained encoder from a `wsc disentangle` output folder.
+pub fn load_encoder(
+    dir: &Path,
+) -> Result<(ModelInfo, tch::nn::VarStore, Encoder), DisentangleError> {
+    let info_path = dir.join("model.json");
+    let text = fs::read_to_string(&info_path).map_err(io(&info_path))?;
+    let info: ModelInfo = serde_json::from_str(&text).map_err(|source| DisentangleError::Json {
+        path: info_path.clone(),
+        source,
+    })?;
+    if info.kind != "rank_pairing" {
+        return Err(DisentangleError::Data(format!(
+            "{}: model kind {:?} is not a rank-pairing encoder",
+            info_path.display(),
+            info.kind
+        )));
+    }
+    let mut vs = tch::nn::VarStore::new(Device::Cpu);
+    let encoder = Encoder::new(vs.root(), info.latents as i64);
+    let weights = dir.join("encoder.safetensors");
+    vs.load(&weights).map_err(torch(&weights))?;
+    Ok((info, vs, encoder))
+}

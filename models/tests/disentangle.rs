@@ -1,0 +1,163 @@
+//! A real (tiny) training run: outputs, exact resume, and refusal of runs that go non-finite.
+
+use std::path::Path;
+
+use wsc_models::disentangle::{
+    self, DisentangleConfig, DisentangleError, Event, ImagesWithFactors, RankLabels,
+};
+use wsc_models::rank_pairing::RankPairingConfig;
+
+struct Data {
+    images: Vec<u8>,
+    factors: Vec<f32>,
+    pairs: Vec<[usize; 2]>,
+    labels: Vec<u8>,
+}
+
+/// 12 images whose brightness of one channel encodes factor 0; factor 1 is noise.
+fn data() -> Data {
+    let m = 12;
+    let mut images = Vec::new();
+    let mut factors = Vec::new();
+    for i in 0..m {
+        let level = (i * 20) as u8;
+        images.extend((0..48 * 48).flat_map(|p| [level, (p % 7) as u8 * 10, 30]));
+        factors.extend([i as f32, ((i * 7) % 5) as f32]);
+    }
+    let pairs: Vec<[usize; 2]> = (0..30)
+        .map(|i| [i % m, (i * 5 + 1) % m])
+        .filter(|p| p[0] != p[1])
+        .collect();
+    let labels = pairs
+        .iter()
+        .flat_map(|&[a, b]| {
+            [
+                u8::from(factors[2 * a] < factors[2 * b]),
+                u8::from(factors[2 * a + 1] < factors[2 * b + 1]),
+            ]
+        })
+        .collect();
+    Data {
+        images,
+        factors,
+        pairs,
+        labels,
+    }
+}
+
+fn config(iters: u64) -> DisentangleConfig {
+    DisentangleConfig {
+        iters,
+        seed: 4,
+        eval_every: 2,
+        checkpoint_every: 2,
+        factor_names: vec!["a".into(), "b".into()],
+        interest: vec![0],
+        model: RankPairingConfig {
+            batch: 4,
+            ..Default::default()
+        },
+    }
+}
+
+fn run(
+    d: &Data,
+    cfg: &DisentangleConfig,
+    out: &Path,
+    resume: bool,
+) -> Result<Vec<Event>, DisentangleError> {
+    let set = ImagesWithFactors {
+        images: &d.images,
+        factors: &d.factors,
+    };
+    let labels = RankLabels {
+        pairs: &d.pairs,
+        labels: &d.labels,
+        labelled: &[true, false],
+    };
+    let mut events = Vec::new();
+    disentangle::train(cfg, set, labels, set, out, resume, |e| events.push(e))?;
+    Ok(events)
+}
+
+#[test]
+fn training_writes_every_output_and_resumes_exactly() {
+    let d = data();
+    let straight = tempfile::tempdir().unwrap();
+    run(&d, &config(5), straight.path(), false).unwrap();
+    for file in [
+        "model.json",
+        "encoder.safetensors",
+        "z_range.json",
+        "metrics.json",
+        "metrics.jsonl",
+        "checkpoint/state.json",
+    ] {
+        assert!(straight.path().join(file).exists(), "{file}");
+    }
+    let jsonl = std::fs::read_to_string(straight.path().join("metrics.jsonl")).unwrap();
+    assert_eq!(
+        jsonl.lines().count(),
+        3,
+        "evaluations at 2, 4 and the end (5):\n{jsonl}"
+    );
+    let z: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(straight.path().join("z_range.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(z["dims"][0]["interest"], true);
+    assert_eq!(z["dims"][1]["interest"], false);
+    assert!(z["dims"][0]["min"].as_f64().unwrap() <= z["dims"][0]["max"].as_f64().unwrap());
+
+    // Three iterations, stop, resume to five: the same encoder bit for bit.
+    let split = tempfile::tempdir().unwrap();
+    run(&d, &config(3), split.path(), false).unwrap();
+    let events = run(&d, &config(5), split.path(), true).unwrap();
+    let first = events.iter().find_map(|e| match e {
+        Event::Iteration { iteration, .. } => Some(*iteration),
+        _ => None,
+    });
+    assert_eq!(
+        first,
+        Some(4),
+        "resumed after the checkpoint at iteration 3"
+    );
+    let a = std::fs::read(straight.path().join("encoder.safetensors")).unwrap();
+    let b = std::fs::read(split.path().join("encoder.safetensors")).unwrap();
+    assert!(a == b, "resuming must reproduce the uninterrupted run");
+    let (info, _, _) = disentangle::load_encoder(split.path()).unwrap();
+    assert_eq!((info.latents, info.iterations), (2, 5));
+}
+
+#[test]
+fn a_run_that_goes_nan_stops_and_keeps_the_last_good_checkpoint() {
+    let d = data();
+    let dir = tempfile::tempdir().unwrap();
+    run(&d, &config(2), dir.path(), false).unwrap();
+    let good = std::fs::read(dir.path().join("checkpoint/encoder.safetensors")).unwrap();
+    let mut broken = config(6);
+    broken.model.lr = f64::NAN;
+    let err = run(&d, &broken, dir.path(), true).unwrap_err();
+    match &err {
+        DisentangleError::NonFinite { iteration, .. } => assert!(*iteration <= 4, "{err}"),
+        other => panic!("{other}"),
+    }
+    assert!(err.to_string().contains("iteration"), "{err}");
+    assert_eq!(
+        std::fs::read(dir.path().join("checkpoint/encoder.safetensors")).unwrap(),
+        good
+    );
+}
+
+#[test]
+fn resuming_without_a_checkpoint_is_a_clear_error() {
+    let d = data();
+    let dir = tempfile::tempdir().unwrap();
+    let err = run(&d, &config(2), dir.path(), true)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.starts_with("cannot resume") && err.contains("state.json"),
+        "{err}"
+    );
+}
