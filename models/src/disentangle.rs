@@ -535,7 +535,11 @@ pub fn load_encoder(
         )));
     }
     let mut vs = tch::nn::VarStore::new(Device::Cpu);
-    let encoder = Encoder::new(vs.root(), info.latents as i64);
+    let encoder = Encoder::new(
+        vs.root(),
+        info.latents as i64,
+        crate::compute::Precision::F32,
+    );
     let weights = dir.join("encoder.safetensors");
     vs.load(&weights).map_err(torch(&weights))?;
     Ok((info, vs, encoder))

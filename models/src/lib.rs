@@ -4,6 +4,7 @@
 //!   representation e(s) from weak pairwise labels.
 //! * [`spectral_norm`]: spectral normalisation with a persistent power iteration (libtorch has none).
 //! * [`disentangle`]: the `wsc disentangle` training run: evaluation, checkpoints, outputs.
+//! * [`compute`]: channels-last layouts and bf16 arithmetic for the heavy operations.
 //! * [`adam`]: Adam whose state can be checkpointed, so training resumes exactly.
 //! * [`metrics`]: Pearson correlations between latents and factors.
 //! * [`weights`]: VarStore <-> wire [`Weights`](wsc_proto::messages::Weights) conversion.
@@ -17,6 +18,7 @@
 //! ```
 
 pub mod adam;
+pub mod compute;
 pub mod disentangle;
 pub mod init;
 pub mod metrics;

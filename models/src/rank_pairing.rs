@@ -8,6 +8,7 @@
 use tch::{nn, Device, Kind, Reduction, Tensor};
 
 use crate::adam::Adam;
+use crate::compute::{channels_last, Precision};
 use crate::init::glorot_uniform;
 use crate::spectral_norm::{SnConv, SnLinear};
 
@@ -21,6 +22,7 @@ pub struct Encoder {
     hidden: SnLinear,
     out: SnLinear,
     latents: i64,
+    precision: Precision,
 }
 
 fn conv_stack(path: &nn::Path, channels: [i64; 4]) -> Vec<SnConv> {
@@ -36,11 +38,11 @@ fn conv_stack(path: &nn::Path, channels: [i64; 4]) -> Vec<SnConv> {
         .collect()
 }
 
-fn run_convs(convs: &[SnConv], x: &Tensor, train: bool) -> Tensor {
+fn run_convs(convs: &[SnConv], x: &Tensor, train: bool, precision: Precision) -> Tensor {
     convs
         .iter()
-        .fold(x.shallow_clone(), |h, c| {
-            c.forward(&h, train).leaky_relu_with_slope(LEAK)
+        .fold(channels_last(x), |h, c| {
+            c.forward(&h, train, precision).leaky_relu_with_slope(LEAK)
         })
         .flatten(1, -1)
 }
@@ -50,27 +52,35 @@ trait LeakyRelu {
 }
 
 impl LeakyRelu for Tensor {
+    /// tch's `leaky_relu` fixes the slope at 0.01; PReLU with a constant, untrained slope is the same
+    /// function with one fused kernel (a `maximum(x, 0.2 x)` composite cost a third of an iteration).
     fn leaky_relu_with_slope(&self, slope: f64) -> Tensor {
-        self.maximum(&(self * slope))
+        let weight = Tensor::from_slice(&[slope as f32]).to_device(self.device());
+        self.prelu(&weight)
     }
 }
 
 impl Encoder {
-    pub fn new(path: nn::Path, latents: i64) -> Self {
+    pub fn new(path: nn::Path, latents: i64, precision: Precision) -> Self {
         let convs = conv_stack(&path, [32, 32, 64, 64]);
         Self {
             convs,
             hidden: SnLinear::new(&path / "fc", 64 * 3 * 3, 128, true),
             out: SnLinear::new(&path / "out", 128, 2 * latents, true),
             latents,
+            precision,
         }
     }
 
     /// Mean and standard deviation (softplus + 1e-8) of q(z | x) for images in [0, 1], NCHW.
     pub fn forward(&self, x: &Tensor, train: bool) -> (Tensor, Tensor) {
-        let h = run_convs(&self.convs, x, train);
-        let h = self.hidden.forward(&h, train).leaky_relu_with_slope(LEAK);
-        let out = self.out.forward(&h, train);
+        let p = self.precision;
+        let h = run_convs(&self.convs, x, train, p);
+        let h = self
+            .hidden
+            .forward(&h, train, p)
+            .leaky_relu_with_slope(LEAK);
+        let out = self.out.forward(&h, train, p);
         let mean = out.narrow(1, 0, self.latents);
         let std = out.narrow(1, self.latents, self.latents).softplus() + 1e-8;
         (mean, std)
@@ -84,10 +94,11 @@ pub struct Discriminator {
     convs: Vec<SnConv>,
     hidden: Vec<SnLinear>,
     out: SnLinear,
+    precision: Precision,
 }
 
 impl Discriminator {
-    pub fn new(path: nn::Path, labelled: i64) -> Self {
+    pub fn new(path: nn::Path, labelled: i64, precision: Precision) -> Self {
         let convs = conv_stack(&path, [64, 64, 128, 128]);
         let mut inputs = 128 * 3 * 3;
         let hidden = (0..3)
@@ -101,16 +112,17 @@ impl Discriminator {
             convs,
             hidden,
             out: SnLinear::new(&path / "out", 256, 1 + labelled, false),
+            precision,
         }
     }
 
     fn body(&self, x: &Tensor, train: bool) -> Tensor {
-        let h = run_convs(&self.convs, x, train);
-        let h = self
-            .hidden
-            .iter()
-            .fold(h, |h, l| l.forward(&h, train).leaky_relu_with_slope(LEAK));
-        self.out.forward(&h, train)
+        let p = self.precision;
+        let h = run_convs(&self.convs, x, train, p);
+        let h = self.hidden.iter().fold(h, |h, l| {
+            l.forward(&h, train, p).leaky_relu_with_slope(LEAK)
+        });
+        self.out.forward(&h, train, p)
     }
 
     /// logit = o(x1) + o(x2) + sum_k (2 y_k - 1)(d_k(x1) - d_k(x2)), y over the labelled factors.
@@ -141,6 +153,7 @@ pub struct Generator {
     deconv2: (Tensor, Tensor),
     bn4: nn::BatchNorm,
     deconv3: (Tensor, Tensor),
+    precision: Precision,
 }
 
 /// TF BatchNorm momentum 0.9 on the running average is libtorch momentum 0.1 on the update.
@@ -173,7 +186,7 @@ fn deconv(path: &nn::Path, inputs: i64, outputs: i64, k: i64) -> (Tensor, Tensor
 }
 
 impl Generator {
-    pub fn new(path: nn::Path, latents: i64) -> Self {
+    pub fn new(path: nn::Path, latents: i64, precision: Precision) -> Self {
         Self {
             fc1: dense(&(&path / "fc1"), latents, 128),
             bn1: nn::batch_norm1d(&path / "bn1", 128, batch_norm_config()),
@@ -184,55 +197,55 @@ impl Generator {
             deconv2: deconv(&(&path / "deconv2"), 32, 16, 3),
             bn4: nn::batch_norm2d(&path / "bn4", 16, batch_norm_config()),
             deconv3: deconv(&(&path / "deconv3"), 16, 3, 6),
+            precision,
         }
+    }
+
+    /// A transposed convolution (channels-last, in this generator's precision, result fp32).
+    fn deconv(
+        &self,
+        x: &Tensor,
+        layer: &(Tensor, Tensor),
+        stride: i64,
+        output_padding: i64,
+    ) -> Tensor {
+        let p = self.precision;
+        let weight = p.cast(&channels_last(&layer.0));
+        let bias = p.cast(&layer.1);
+        let out = p.cast(x).conv_transpose2d(
+            &weight,
+            Some(&bias),
+            [stride, stride],
+            [1, 1],
+            [output_padding, output_padding],
+            1,
+            [1, 1],
+        );
+        p.uncast(out)
     }
 
     /// Images in [0, 1], NCHW 3 x 48 x 48.
     pub fn forward(&self, z: &Tensor, train: bool) -> Tensor {
-        let h = z
-            .linear(&self.fc1.0, Some(&self.fc1.1))
+        let p = self.precision;
+        let h = p
+            .linear(z, &self.fc1.0, Some(&self.fc1.1))
             .relu()
             .apply_t(&self.bn1, train);
-        let h = h
-            .linear(&self.fc2.0, Some(&self.fc2.1))
+        let h = p
+            .linear(&h, &self.fc2.0, Some(&self.fc2.1))
             .relu()
             .apply_t(&self.bn2, train);
-        let h = h.view([-1, 64, 3, 3]);
+        let h = channels_last(&h.view([-1, 64, 3, 3]));
         // Output sizes as TF "SAME" transposed convs: 3 -> 6 -> 12 (k3 s2), 12 -> 48 (k6 s4).
-        let h = h
-            .conv_transpose2d(
-                &self.deconv1.0,
-                Some(&self.deconv1.1),
-                [2, 2],
-                [1, 1],
-                [1, 1],
-                1,
-                [1, 1],
-            )
+        let h = self
+            .deconv(&h, &self.deconv1, 2, 1)
             .leaky_relu_with_slope(LEAK)
             .apply_t(&self.bn3, train);
-        let h = h
-            .conv_transpose2d(
-                &self.deconv2.0,
-                Some(&self.deconv2.1),
-                [2, 2],
-                [1, 1],
-                [1, 1],
-                1,
-                [1, 1],
-            )
+        let h = self
+            .deconv(&h, &self.deconv2, 2, 1)
             .leaky_relu_with_slope(LEAK)
             .apply_t(&self.bn4, train);
-        h.conv_transpose2d(
-            &self.deconv3.0,
-            Some(&self.deconv3.1),
-            [4, 4],
-            [1, 1],
-            [0, 0],
-            1,
-            [1, 1],
-        )
-        .sigmoid()
+        self.deconv(&h, &self.deconv3, 4, 0).sigmoid()
     }
 }
 
@@ -240,6 +253,8 @@ impl Generator {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RankPairingConfig {
     pub batch: i64,
+    /// Arithmetic of convolutions and dense layers (see [`crate::compute`]).
+    pub precision: Precision,
     pub lr: f64,
     pub beta1: f64,
     pub beta2: f64,
@@ -249,6 +264,7 @@ impl Default for RankPairingConfig {
     fn default() -> Self {
         Self {
             batch: 64,
+            precision: Precision::F32,
             lr: 1e-3,
             beta1: 0.5,
             beta2: 0.999,
@@ -308,9 +324,10 @@ impl RankPairing {
         let generator_vs = nn::VarStore::new(device);
         let discriminator_vs = nn::VarStore::new(device);
         let encoder_vs = nn::VarStore::new(device);
-        let generator = Generator::new(generator_vs.root(), latents);
-        let discriminator = Discriminator::new(discriminator_vs.root(), labelled.len() as i64);
-        let encoder = Encoder::new(encoder_vs.root(), latents);
+        let p = config.precision;
+        let generator = Generator::new(generator_vs.root(), latents, p);
+        let discriminator = Discriminator::new(discriminator_vs.root(), labelled.len() as i64, p);
+        let encoder = Encoder::new(encoder_vs.root(), latents, p);
         let opt = |vs: &nn::VarStore| Adam::new(vs, config.lr, config.beta1, config.beta2);
         let labelled_idx: Vec<i64> = labelled.iter().map(|&i| i as i64).collect();
         Self {
@@ -346,10 +363,15 @@ impl RankPairing {
         let n = x1.size()[0];
         let device = x1.device();
 
-        // Step A: discriminator on real vs fake pairs; encoder recovers z1 from G(z1).
+        // Step A: discriminator on real vs fake pairs; encoder recovers z1 from G(z1). The generator's
+        // output is a constant here, so it runs without autograd.
         let (z1, z2, y_fake) = self.fake_pairs(n);
-        let fake1 = self.generator.forward(&z1, true).detach();
-        let fake2 = self.generator.forward(&z2, true).detach();
+        let (fake1, fake2) = tch::no_grad(|| {
+            (
+                self.generator.forward(&z1, true),
+                self.generator.forward(&z2, true),
+            )
+        });
         let real_logit = self.discriminator.logit(x1, x2, y, true);
         let fake_logit = self.discriminator.logit(&fake1, &fake2, &y_fake, true);
         let logits = Tensor::cat(&[real_logit, fake_logit], 0);
@@ -371,10 +393,13 @@ impl RankPairing {
         self.discriminator_opt.backward_step(&d_loss);
         self.encoder_opt.backward_step(&e_loss);
 
-        // Step B: generator, non-saturating.
+        // Step B: generator, non-saturating. The discriminator's weights are frozen for this pass, so
+        // its backward computes only the gradients that reach the generator, not its own weight gradients
+        // (which step A would discard anyway).
         let (z1, z2, y_fake) = self.fake_pairs(n);
         let g1 = self.generator.forward(&z1, true);
         let g2 = self.generator.forward(&z2, true);
+        set_trainable(&self.discriminator_vs, false);
         let logit = self.discriminator.logit(&g1, &g2, &y_fake, true);
         let g_loss = logit.binary_cross_entropy_with_logits::<Tensor>(
             &Tensor::ones([n], (Kind::Float, device)),
@@ -383,6 +408,7 @@ impl RankPairing {
             Reduction::Mean,
         );
         self.generator_opt.backward_step(&g_loss);
+        set_trainable(&self.discriminator_vs, true);
 
         Losses {
             discriminator: d_loss.double_value(&[]),
@@ -409,6 +435,13 @@ impl RankPairing {
 
     pub fn config(&self) -> &RankPairingConfig {
         &self.config
+    }
+}
+
+/// Turns gradient tracking of a network's trainable weights on or off.
+fn set_trainable(vs: &nn::VarStore, on: bool) {
+    for t in vs.trainable_variables() {
+        let _ = t.set_requires_grad(on);
     }
 }
 

@@ -5,6 +5,7 @@
 
 use tch::{nn, Kind, Tensor};
 
+use crate::compute::{channels_last, Precision};
 use crate::init::glorot_uniform;
 
 /// A weight of shape `(out, ...)` under spectral normalisation, viewed as an `out x rest` matrix.
@@ -83,8 +84,8 @@ impl SnLinear {
         Self { weight, bias }
     }
 
-    pub fn forward(&self, x: &Tensor, train: bool) -> Tensor {
-        x.linear(&self.weight.normalised(train), self.bias.as_ref())
+    pub fn forward(&self, x: &Tensor, train: bool, precision: Precision) -> Tensor {
+        precision.linear(x, &self.weight.normalised(train), self.bias.as_ref())
     }
 
     pub fn spectral(&self) -> &SpectralWeight {
@@ -114,15 +115,15 @@ impl SnConv {
         Self { weight, bias }
     }
 
-    pub fn forward(&self, x: &Tensor, train: bool) -> Tensor {
+    /// `x` should be channels-last (see [`channels_last`]); so is the output.
+    pub fn forward(&self, x: &Tensor, train: bool, precision: Precision) -> Tensor {
+        let weight = precision.cast(&channels_last(&self.weight.normalised(train)));
+        let bias = precision.cast(&self.bias);
         // For k = 4, s = 2 and an even input, SAME pads one pixel on each side.
-        x.conv2d(
-            &self.weight.normalised(train),
-            Some(&self.bias),
-            [2, 2],
-            [1, 1],
-            [1, 1],
-            1,
+        precision.uncast(
+            precision
+                .cast(x)
+                .conv2d(&weight, Some(&bias), [2, 2], [1, 1], [1, 1], 1),
         )
     }
 }
@@ -150,7 +151,11 @@ mod tests {
             top_singular_value(&w)
         });
         for _ in 0..50 {
-            let _ = layer.forward(&Tensor::zeros([1, 20], (Kind::Float, Device::Cpu)), true);
+            let _ = layer.forward(
+                &Tensor::zeros([1, 20], (Kind::Float, Device::Cpu)),
+                true,
+                Precision::F32,
+            );
         }
         assert!(
             (layer.spectral().sigma() - exact).abs() < 1e-3 * exact,
@@ -169,12 +174,12 @@ mod tests {
         let conv = SnConv::new(vs.root() / "c", 3, 8);
         let x = Tensor::rand([2, 3, 48, 48], (Kind::Float, Device::Cpu));
         let before = conv.weight.sigma();
-        let a = conv.forward(&x, false);
-        let b = conv.forward(&x, false);
+        let a = conv.forward(&x, false, Precision::F32);
+        let b = conv.forward(&x, false, Precision::F32);
         assert!(a.equal(&b));
         assert_eq!(before, conv.weight.sigma());
         assert_eq!(a.size(), [2, 8, 24, 24]);
-        let _ = conv.forward(&x, true);
+        let _ = conv.forward(&x, true, Precision::F32);
         assert_ne!(before, conv.weight.sigma());
     }
 }

@@ -80,7 +80,16 @@ fn run(
     Ok(events)
 }
 
+/// One test function runs the scenarios in order: training runs on other test threads in between were
+/// seen to break bit-exact agreement between two runs of this thread (torch's process-wide state), which
+/// no single `wsc disentangle` process is exposed to.
 #[test]
+fn training_runs() {
+    training_writes_every_output_and_resumes_exactly();
+    a_run_that_goes_nan_stops_and_keeps_the_last_good_checkpoint();
+    resuming_without_a_checkpoint_is_a_clear_error();
+}
+
 fn training_writes_every_output_and_resumes_exactly() {
     let d = data();
     let straight = tempfile::tempdir().unwrap();
@@ -109,6 +118,14 @@ fn training_writes_every_output_and_resumes_exactly() {
     assert_eq!(z["dims"][1]["interest"], false);
     assert!(z["dims"][0]["min"].as_f64().unwrap() <= z["dims"][0]["max"].as_f64().unwrap());
 
+    let again = tempfile::tempdir().unwrap();
+    run(&d, &config(5), again.path(), false).unwrap();
+    assert!(
+        std::fs::read(straight.path().join("encoder.safetensors")).unwrap()
+            == std::fs::read(again.path().join("encoder.safetensors")).unwrap(),
+        "two identical runs must agree"
+    );
+
     // Three iterations, stop, resume to five: the same encoder bit for bit.
     let split = tempfile::tempdir().unwrap();
     run(&d, &config(3), split.path(), false).unwrap();
@@ -129,7 +146,6 @@ fn training_writes_every_output_and_resumes_exactly() {
     assert_eq!((info.latents, info.iterations), (2, 5));
 }
 
-#[test]
 fn a_run_that_goes_nan_stops_and_keeps_the_last_good_checkpoint() {
     let d = data();
     let dir = tempfile::tempdir().unwrap();
@@ -149,7 +165,6 @@ fn a_run_that_goes_nan_stops_and_keeps_the_last_good_checkpoint() {
     );
 }
 
-#[test]
 fn resuming_without_a_checkpoint_is_a_clear_error() {
     let d = data();
     let dir = tempfile::tempdir().unwrap();

@@ -14,6 +14,31 @@ pub enum Bench {
     /// Env steps per second (physics substeps + 48x48 render + factor read-out), against the same MJCF
     /// stepped and rendered by the official Python `mujoco` package.
     Env(EnvArgs),
+    /// Milliseconds per rank-pairing iteration (D+E step on 64 real and 64 fake pairs, then G step),
+    /// against the same networks, batch and optimiser in PyTorch.
+    Disentangle(DisentangleArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct DisentangleArgs {
+    /// Timed iterations per implementation (after 5 warm-up iterations).
+    #[arg(long, default_value_t = 30)]
+    iters: usize,
+    /// Factors K (all labelled), as in push1.
+    #[arg(long, default_value_t = 4)]
+    factors: usize,
+    /// Torch intra-op threads for both implementations [default: all cores].
+    #[arg(long)]
+    threads: Option<i32>,
+    /// Python interpreter with torch [default: $WSC_PYTHON, else the venv deploy/setup made].
+    #[arg(long)]
+    python: Option<PathBuf>,
+    /// Skip the PyTorch baseline.
+    #[arg(long)]
+    no_baseline: bool,
+    /// Also time wsc with bf16 convolutions and products.
+    #[arg(long)]
+    bf16: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -37,10 +62,105 @@ pub struct EnvArgs {
 
 const WARMUP_STEPS: usize = 20;
 const BASELINE_SCRIPT: &str = include_str!("../../../bench/env_step.py");
+const DISENTANGLE_SCRIPT: &str = include_str!("../../../bench/disentangle_step.py");
+const DISENTANGLE_WARMUP: usize = 5;
+
+fn disentangle(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
+    use tch::{Device, Kind, Tensor};
+    use wsc_models::compute::Precision;
+    use wsc_models::rank_pairing::{RankPairing, RankPairingConfig};
+    if args.iters == 0 || args.factors == 0 {
+        bail!("--iters and --factors must be at least 1");
+    }
+    let threads = args.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get() as i32)
+            .unwrap_or(1)
+    });
+    tch::set_num_threads(threads);
+    tch::manual_seed(0);
+    let k = args.factors;
+    let labelled: Vec<usize> = (0..k).collect();
+    let time = |precision: Precision| {
+        let config = RankPairingConfig {
+            precision,
+            ..RankPairingConfig::default()
+        };
+        let mut model = RankPairing::new(k, &labelled, config, Device::Cpu);
+        let batch = model.config().batch;
+        let x1 = Tensor::rand([batch, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let x2 = Tensor::rand([batch, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let y = Tensor::rand([batch, k as i64], (Kind::Float, Device::Cpu)).round();
+        for _ in 0..DISENTANGLE_WARMUP {
+            model.train_step(&x1, &x2, &y);
+        }
+        let start = Instant::now();
+        for _ in 0..args.iters {
+            std::hint::black_box(model.train_step(&x1, &x2, &y));
+        }
+        start.elapsed().as_secs_f64() * 1000.0 / args.iters as f64
+    };
+    println!(
+        "rank-pairing iteration, batch 64 pairs, K = {k}, {threads} threads, {} timed iterations",
+        args.iters
+    );
+    println!("{:<28} {:>10}", "implementation", "ms/iter");
+    let rust_ms = time(Precision::F32);
+    println!("{:<28} {:>10.1}", "wsc (tch, fp32)", rust_ms);
+    if args.bf16 {
+        println!(
+            "{:<28} {:>10.1}",
+            "wsc (tch, bf16 products)",
+            time(Precision::Bf16)
+        );
+    }
+    if !args.no_baseline {
+        let python = python_interpreter(args.python)?;
+        let scratch = tempfile_dir()?;
+        let script = scratch.join("disentangle_step.py");
+        std::fs::write(&script, DISENTANGLE_SCRIPT)
+            .with_context(|| format!("writing {}", script.display()))?;
+        let output = Command::new(&python)
+            .arg(&script)
+            .args([
+                "--iters",
+                &args.iters.to_string(),
+                "--warmup",
+                &DISENTANGLE_WARMUP.to_string(),
+            ])
+            .args([
+                "--factors",
+                &k.to_string(),
+                "--threads",
+                &threads.to_string(),
+            ])
+            .output()
+            .with_context(|| format!("running the PyTorch baseline with {}", python.display()))?;
+        let _ = std::fs::remove_dir_all(&scratch);
+        if !output.status.success() {
+            bail!(
+                "the PyTorch baseline failed ({}): {}",
+                output.status,
+                String::from_utf8_lossy(&output.stderr).trim()
+            );
+        }
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        let report: serde_json::Value =
+            serde_json::from_str(stdout.lines().last().unwrap_or_default())
+                .with_context(|| format!("reading the baseline's report {stdout:?}"))?;
+        let python_ms = report["ms_per_iter"]
+            .as_f64()
+            .context("the baseline's report has no ms_per_iter")?;
+        println!("{:<28} {:>10.1}", "PyTorch from Python, fp32", python_ms);
+        println!("speed-up (PyTorch / wsc): {:.2}x", python_ms / rust_ms);
+    }
+    Ok(ExitCode::SUCCESS)
+}
 
 pub fn run(bench: Bench) -> anyhow::Result<ExitCode> {
     match bench {
         Bench::Env(args) => env(args),
+        Bench::Disentangle(args) => disentangle(args),
     }
 }
 

@@ -1,0 +1,72 @@
+//! How the heavy operations run: memory layout and arithmetic precision.
+//!
+//! tch has no `MemoryFormat` API, but a channels-last tensor is just an NCHW view with NHWC strides, which
+//! libtorch's convolutions recognise and route to oneDNN's channels-last kernels. tch's autocast is
+//! CUDA-only, so bf16 is done by hand the way CPU autocast does it: convolutions and matrix products take
+//! bf16 copies of their inputs and weights (gradients still reach the fp32 master weights through the
+//! casts), and everything else (activations, BatchNorm, losses, the optimiser) stays fp32.
+
+use tch::{Kind, Tensor};
+
+/// Arithmetic of convolutions and dense layers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub enum Precision {
+    #[default]
+    F32,
+    /// bfloat16 products with fp32 accumulation in oneDNN (AMX on CPUs that have it).
+    Bf16,
+}
+
+impl Precision {
+    /// `x` in this precision (no copy for fp32).
+    pub fn cast(self, x: &Tensor) -> Tensor {
+        match self {
+            Precision::F32 => x.shallow_clone(),
+            Precision::Bf16 => x.to_kind(Kind::BFloat16),
+        }
+    }
+
+    /// A result back in fp32.
+    pub fn uncast(self, x: Tensor) -> Tensor {
+        match self {
+            Precision::F32 => x,
+            Precision::Bf16 => x.to_kind(Kind::Float),
+        }
+    }
+
+    /// `x W^T + b` in this precision, result in fp32.
+    pub fn linear(self, x: &Tensor, weight: &Tensor, bias: Option<&Tensor>) -> Tensor {
+        let bias = bias.map(|b| self.cast(b));
+        self.uncast(self.cast(x).linear(&self.cast(weight), bias.as_ref()))
+    }
+}
+
+/// The same values, laid out NHWC in memory.
+pub fn channels_last(x: &Tensor) -> Tensor {
+    x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::Device;
+
+    #[test]
+    fn values_stay_and_strides_become_nhwc() {
+        let x = Tensor::rand([2, 3, 4, 5], (Kind::Float, Device::Cpu));
+        let y = channels_last(&x);
+        assert!(x.equal(&y));
+        assert_eq!(y.size(), [2, 3, 4, 5]);
+        assert_eq!(y.stride(), [60, 1, 15, 3]);
+    }
+
+    #[test]
+    fn bf16_products_are_close_and_come_back_as_fp32() {
+        let x = Tensor::rand([8, 16], (Kind::Float, Device::Cpu));
+        let w = Tensor::rand([4, 16], (Kind::Float, Device::Cpu));
+        let exact = Precision::F32.linear(&x, &w, None);
+        let approx = Precision::Bf16.linear(&x, &w, None);
+        assert_eq!(approx.kind(), Kind::Float);
+        assert!(approx.allclose(&exact, 2e-2, 5e-2, false));
+    }
+}
