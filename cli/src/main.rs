@@ -34,6 +34,8 @@ enum Command {
     Dataset(commands::dataset::Args),
     /// Learn the disentangled encoder (Shu et al. rank pairing) from a weakly-labelled dataset.
     Disentangle(commands::disentangle::Args),
+    /// Train the observation beta-VAE on a dataset's training images.
+    Vae(commands::vae::Args),
     /// Encode a dataset's images with a trained encoder (mean latents, float32 .npy).
     Encode(commands::encode::Args),
     /// Benchmarks that print their figure next to a baseline run in the same invocation.
@@ -48,6 +50,7 @@ fn main() -> ExitCode {
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     match run(cli) {
@@ -64,6 +67,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Envs(args) => commands::envs::run(args),
         Command::Dataset(args) => commands::dataset::run(args),
         Command::Disentangle(args) => commands::disentangle::run(args),
+        Command::Vae(args) => commands::vae::run(args),
         Command::Encode(args) => commands::encode::run(args),
         Command::Bench(bench) => commands::bench::run(bench),
     }

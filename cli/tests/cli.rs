@@ -433,3 +433,66 @@ fn disentangle_names_a_damaged_dataset() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("train.npz"), "{}", stderr(&o));
 }
+
+#[test]
+fn vae_trains_draws_reconstructions_and_encodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let model = dir.path().join("vae");
+    let o = wsc(&[
+        "dataset",
+        "--env",
+        "pickup",
+        "--images",
+        "24",
+        "--pairs",
+        "20",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = wsc(&[
+        "vae",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+        "--epochs",
+        "2",
+        "--latents",
+        "16",
+        "--threads",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("beta=30"),
+        "Pickup tasks default to beta 30: {}",
+        stderr(&o)
+    );
+    for file in [
+        "vae.safetensors",
+        "model.json",
+        "losses.jsonl",
+        "recon.png",
+        "loss.png",
+    ] {
+        assert!(model.join(file).exists(), "{file}");
+    }
+    let latents = dir.path().join("z.npy");
+    let o = wsc(&[
+        "encode",
+        "--model",
+        model.to_str().unwrap(),
+        "--data",
+        data.join("eval.npz").to_str().unwrap(),
+        "--out",
+        latents.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = numpy_check(
+        "import sys, numpy as np\nz = np.load(sys.argv[1] + '/z.npy')\nassert z.shape == (24, 16) and z.dtype == np.float32\nprint('ok')",
+        dir.path(),
+    );
+    assert!(report.contains("ok"));
+}

@@ -9,7 +9,7 @@ use wsc_models::rank_pairing::{encode_means, images_to_tensor};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Output folder of `wsc disentangle`.
+    /// Output folder of `wsc disentangle` or `wsc vae`.
     #[arg(long)]
     model: PathBuf,
     /// An .npz with an `images` array (uint8, M x 48 x 48 x 3).
@@ -21,8 +21,13 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let (info, _vs, encoder) = wsc_models::disentangle::load_encoder(&args.model)
-        .with_context(|| format!("loading the model in {}", args.model.display()))?;
+    let info_path = args.model.join("model.json");
+    let info: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&info_path)
+            .with_context(|| format!("reading {}", info_path.display()))?,
+    )
+    .with_context(|| format!("parsing {}", info_path.display()))?;
+    let kind = info["kind"].as_str().unwrap_or_default().to_string();
     let file = std::fs::File::open(&args.data)
         .with_context(|| format!("opening {}", args.data.display()))?;
     let mut arrays = read_npz(std::io::BufReader::new(file))
@@ -38,17 +43,32 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             images.shape
         );
     };
-    let means = encode_means(&encoder, &images_to_tensor(bytes, tch::Device::Cpu));
+    let images = images_to_tensor(bytes, tch::Device::Cpu);
+    let load_error = || format!("loading the model in {}", args.model.display());
+    let (means, latents) = match kind.as_str() {
+        "rank_pairing" => {
+            let (info, _vs, encoder) =
+                wsc_models::disentangle::load_encoder(&args.model).with_context(load_error)?;
+            (encode_means(&encoder, &images), info.latents)
+        }
+        "vae" => {
+            let (info, _vs, vae) = wsc_models::vae::load(&args.model).with_context(load_error)?;
+            (wsc_models::vae::encode_means(&vae, &images), info.latents)
+        }
+        other => bail!(
+            "{}: unknown model kind {other:?} (expected rank_pairing or vae)",
+            info_path.display()
+        ),
+    };
     let values = Vec::<f32>::try_from(&means.flatten(0, -1)).context("reading the latents")?;
-    let array = NpyArray::new(vec![*m, info.latents], NpyData::F32(values));
+    let array = NpyArray::new(vec![*m, latents], NpyData::F32(values));
     wsc_envs::dataset::write_atomically(&args.out, |w| {
         std::io::Write::write_all(w, &array.to_npy())
     })
     .with_context(|| format!("writing {}", args.out.display()))?;
     println!(
-        "wrote {} ({m} x {} mean latents)",
-        args.out.display(),
-        info.latents
+        "wrote {} ({m} x {latents} mean latents, {kind} model)",
+        args.out.display()
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -5,3 +5,4 @@ pub mod dataset;
 pub mod disentangle;
 pub mod encode;
 pub mod envs;
+pub mod vae;

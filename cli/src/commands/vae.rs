@@ -1,0 +1,148 @@
+//! `wsc vae`: train the observation beta-VAE on a dataset's training images.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use wsc_models::rank_pairing::images_to_tensor;
+use wsc_models::vae::{self, VaeConfig};
+
+use crate::plot::{line_chart, Series};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Dataset folder written by `wsc dataset` (its train.npz images are used).
+    #[arg(long)]
+    data: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Passes over the training images.
+    #[arg(long, default_value_t = 100)]
+    epochs: u64,
+    /// KL weight [default: 30 for Pickup tasks, else 20].
+    #[arg(long)]
+    beta: Option<f64>,
+    /// Latent size.
+    #[arg(long, default_value_t = 256)]
+    latents: i64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Torch intra-op threads [default: all cores].
+    #[arg(long)]
+    threads: Option<i32>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let path = args.data.join("train.npz");
+    let data =
+        wsc_envs::dataset::load(&path).with_context(|| format!("reading {}", path.display()))?;
+    let task = task_name(&path);
+    let beta = args.beta.unwrap_or(if task.starts_with("pickup") {
+        30.0
+    } else {
+        20.0
+    });
+    if let Some(t) = args.threads {
+        tch::set_num_threads(t);
+    }
+    let config = VaeConfig {
+        latents: args.latents,
+        beta,
+        epochs: args.epochs,
+        seed: args.seed,
+        ..Default::default()
+    };
+    tracing::info!(
+        images = data.len(),
+        beta,
+        latents = args.latents,
+        epochs = args.epochs,
+        "training the observation VAE"
+    );
+    let (_vs, vae, records) = vae::train(&config, &data.images, &args.out, |r| {
+        if r.epoch % 10 == 0 || r.epoch == 1 {
+            tracing::info!(
+                epoch = r.epoch,
+                loss = format!("{:.4}", r.train_loss),
+                reconstruction = format!("{:.5}", r.train_reconstruction),
+                kl = format!("{:.3}", r.train_kl),
+                test = format!("{:.4}", r.test_loss),
+                "epoch"
+            );
+        }
+    })
+    .with_context(|| format!("training into {}", args.out.display()))?;
+
+    // recon.png: 8 originals above their reconstructions.
+    let shown = data.len().min(8);
+    let originals = &data.images[..shown * 48 * 48 * 3];
+    let x = images_to_tensor(originals, tch::Device::Cpu);
+    let recon = vae::reconstruct(&vae, &x)
+        .permute([0, 2, 3, 1])
+        .flatten(0, -1)
+        * 255.0;
+    let recon: Vec<u8> = Vec::<f32>::try_from(&recon)
+        .context("reading reconstructions")?
+        .into_iter()
+        .map(|v| v.round().clamp(0.0, 255.0) as u8)
+        .collect();
+    let mut grid = originals.to_vec();
+    grid.extend(recon);
+    let png = args.out.join("recon.png");
+    let file =
+        std::fs::File::create(&png).with_context(|| format!("creating {}", png.display()))?;
+    wsc_envs::preview::preview_png(&grid, &[], &[], shown, 2, std::io::BufWriter::new(file))
+        .with_context(|| format!("writing {}", png.display()))?;
+
+    let curve = |name: &str, f: fn(&vae::EpochRecord) -> f64| Series {
+        name: name.into(),
+        points: records
+            .iter()
+            .map(|r| (r.epoch as f64, f(r)))
+            .filter(|p| p.1.is_finite())
+            .collect(),
+    };
+    let top = records
+        .iter()
+        .map(|r| r.train_loss.max(r.test_loss))
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max);
+    let chart = args.out.join("loss.png");
+    let file =
+        std::fs::File::create(&chart).with_context(|| format!("creating {}", chart.display()))?;
+    line_chart(
+        "beta-vae loss vs epoch",
+        &[
+            curve("train", |r| r.train_loss),
+            curve("test", |r| r.test_loss),
+        ],
+        (0.0, top * 1.05),
+        std::io::BufWriter::new(file),
+    )
+    .with_context(|| format!("writing {}", chart.display()))?;
+    let last = records.last().context("no epoch ran")?;
+    println!(
+        "trained {} epochs into {}: train loss {:.4} (reconstruction {:.5}, KL {:.3}), test loss {:.4}",
+        last.epoch,
+        args.out.display(),
+        last.train_loss,
+        last.train_reconstruction,
+        last.train_kl,
+        last.test_loss
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The task recorded in a dataset file, if any.
+fn task_name(path: &std::path::Path) -> String {
+    std::fs::File::open(path)
+        .ok()
+        .and_then(|f| wsc_envs::npz::read_npz(std::io::BufReader::new(f)).ok())
+        .and_then(|mut a| a.remove("task"))
+        .and_then(|a| match a.data {
+            wsc_envs::npz::NpyData::Str(mut s) if !s.is_empty() => Some(s.remove(0)),
+            _ => None,
+        })
+        .unwrap_or_default()
+}

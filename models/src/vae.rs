@@ -1,0 +1,415 @@
+//! The observation beta-VAE (reference section 5, DESIGN section 8): the policy's image encoder, and the
+//! representation of the RIG / SkewFit / HER baselines.
+//!
+//! Encoder: conv 16 k5 s3 (15x15), conv 32 k3 s2 (7x7), conv 64 k3 s2 (3x3), ReLU after each, flatten
+//! (576), linear 576; heads mu = linear(576 -> L) and logvar = log(1e-3) + |linear(576 -> L)|.
+//! Decoder: linear(L -> 576), ReLU, (64, 3, 3), conv-transpose 32 k3 s2 (7), 16 k3 s2 (15), 3 k6 s3 (48),
+//! ReLU between, output clamped to [0, 1]. Loss: MSE averaged over pixels + beta * KL summed over latent
+//! dimensions and averaged over the batch.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tch::{nn, Device, Kind, Tensor};
+
+use crate::adam::Adam;
+use crate::rank_pairing::images_to_tensor;
+
+/// Settings with the reference defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VaeConfig {
+    /// Latent size (reference `representation_size` 256).
+    pub latents: i64,
+    /// KL weight: 20 for Push and Door, 30 for Pickup.
+    pub beta: f64,
+    pub batch: i64,
+    pub lr: f64,
+    pub epochs: u64,
+    /// Fraction of the training images held out for the test loss.
+    pub test_fraction: f64,
+    pub seed: u64,
+}
+
+impl Default for VaeConfig {
+    fn default() -> Self {
+        Self {
+            latents: 256,
+            beta: 20.0,
+            batch: 128,
+            lr: 1e-3,
+            epochs: 100,
+            test_fraction: 0.1,
+            seed: 0,
+        }
+    }
+}
+
+#[derive(Debug)]
+struct Conv {
+    weight: Tensor,
+    bias: Tensor,
+    stride: i64,
+}
+
+impl Conv {
+    /// rlkit's `fanin_init` quirk is not reproduced: a uniform bound from the true fan-in.
+    fn new(
+        path: nn::Path,
+        inputs: i64,
+        outputs: i64,
+        kernel: i64,
+        stride: i64,
+        transposed: bool,
+    ) -> Self {
+        let fan_in = inputs * kernel * kernel;
+        let bound = 1.0 / (fan_in as f64).sqrt();
+        let shape = if transposed {
+            [inputs, outputs, kernel, kernel]
+        } else {
+            [outputs, inputs, kernel, kernel]
+        };
+        Self {
+            weight: path.var(
+                "weight",
+                &shape,
+                nn::Init::Uniform {
+                    lo: -bound,
+                    up: bound,
+                },
+            ),
+            bias: path.zeros("bias", &[outputs]),
+            stride,
+        }
+    }
+}
+
+fn dense(path: nn::Path, inputs: i64, outputs: i64) -> nn::Linear {
+    // Fully connected layers start near zero (reference: U(+-1e-3)).
+    let config = nn::LinearConfig {
+        ws_init: nn::Init::Uniform {
+            lo: -1e-3,
+            up: 1e-3,
+        },
+        bs_init: Some(nn::Init::Uniform {
+            lo: -1e-3,
+            up: 1e-3,
+        }),
+        bias: true,
+    };
+    nn::linear(path, inputs, outputs, config)
+}
+
+/// The network.
+#[derive(Debug)]
+pub struct Vae {
+    convs: [Conv; 3],
+    hidden: nn::Linear,
+    mu: nn::Linear,
+    logvar: nn::Linear,
+    decode_fc: nn::Linear,
+    deconvs: [Conv; 3],
+    pub latents: i64,
+}
+
+impl Vae {
+    pub fn new(path: nn::Path, latents: i64) -> Self {
+        Self {
+            convs: [
+                Conv::new(&path / "conv0", 3, 16, 5, 3, false),
+                Conv::new(&path / "conv1", 16, 32, 3, 2, false),
+                Conv::new(&path / "conv2", 32, 64, 3, 2, false),
+            ],
+            hidden: dense(&path / "hidden", 576, 576),
+            mu: dense(&path / "mu", 576, latents),
+            logvar: dense(&path / "logvar", 576, latents),
+            decode_fc: dense(&path / "decode_fc", latents, 576),
+            deconvs: [
+                Conv::new(&path / "deconv0", 64, 32, 3, 2, true),
+                Conv::new(&path / "deconv1", 32, 16, 3, 2, true),
+                Conv::new(&path / "deconv2", 16, 3, 6, 3, true),
+            ],
+            latents,
+        }
+    }
+
+    /// Mean and log-variance of q(z | x) for images in [0, 1], NCHW.
+    pub fn encode(&self, x: &Tensor) -> (Tensor, Tensor) {
+        let h = self.convs.iter().fold(x.shallow_clone(), |h, c| {
+            h.conv2d(
+                &c.weight,
+                Some(&c.bias),
+                [c.stride, c.stride],
+                [0, 0],
+                [1, 1],
+                1,
+            )
+            .relu()
+        });
+        let h = h.flatten(1, -1).apply(&self.hidden);
+        let mu = h.apply(&self.mu);
+        let logvar = h.apply(&self.logvar).abs() + (1e-3f64).ln();
+        (mu, logvar)
+    }
+
+    /// Reconstruction in [0, 1] of latents z.
+    pub fn decode(&self, z: &Tensor) -> Tensor {
+        let h = z.apply(&self.decode_fc).relu().view([-1, 64, 3, 3]);
+        let last = self.deconvs.len() - 1;
+        let h = self.deconvs.iter().enumerate().fold(h, |h, (i, c)| {
+            let out = h.conv_transpose2d(
+                &c.weight,
+                Some(&c.bias),
+                [c.stride, c.stride],
+                [0, 0],
+                [0, 0],
+                1,
+                [1, 1],
+            );
+            if i == last {
+                out
+            } else {
+                out.relu()
+            }
+        });
+        h.clamp(0.0, 1.0)
+    }
+
+    /// The beta-VAE loss and its parts (reconstruction MSE, KL).
+    pub fn loss(&self, x: &Tensor, beta: f64) -> (Tensor, Tensor, Tensor) {
+        let (mu, logvar) = self.encode(x);
+        let z = &mu + Tensor::randn_like(&mu) * (&logvar * 0.5).exp();
+        let reconstruction = self.decode(&z).mse_loss(x, tch::Reduction::Mean);
+        let kl = ((&logvar.exp() + mu.square() - 1.0 - &logvar) * 0.5)
+            .sum_dim_intlist(1, false, Kind::Float)
+            .mean(Kind::Float);
+        (&reconstruction + &kl * beta, reconstruction, kl)
+    }
+}
+
+/// `model.json` of a VAE output folder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VaeInfo {
+    /// "vae".
+    pub kind: String,
+    pub latents: usize,
+    pub config: VaeConfig,
+}
+
+/// One epoch's record (a line of losses.jsonl).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochRecord {
+    pub epoch: u64,
+    pub train_loss: f64,
+    pub train_reconstruction: f64,
+    pub train_kl: f64,
+    pub test_loss: f64,
+    pub seconds: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum VaeError {
+    #[error("{0}")]
+    Data(String),
+    #[error("loss became non-finite in epoch {epoch}")]
+    NonFinite { epoch: u64 },
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {source}")]
+    Torch {
+        path: PathBuf,
+        source: tch::TchError,
+    },
+}
+
+/// Trains on `images` (M x 48 x 48 x 3 uint8) and writes `vae.safetensors`, `model.json` and
+/// `losses.jsonl` into `out`. Returns the trained network (for reconstructions) and the epoch records.
+pub fn train(
+    config: &VaeConfig,
+    images: &[u8],
+    out: &Path,
+    mut on_epoch: impl FnMut(&EpochRecord),
+) -> Result<(nn::VarStore, Vae, Vec<EpochRecord>), VaeError> {
+    let m = images.len() / (48 * 48 * 3);
+    if m < 2
+        || config.batch < 1
+        || config.epochs == 0
+        || !(0.0..1.0).contains(&config.test_fraction)
+    {
+        return Err(VaeError::Data(format!(
+            "need at least 2 images, a batch of at least 1, one epoch and a test fraction in [0, 1); got {m} images, batch {}, {} epochs, test fraction {}",
+            config.batch, config.epochs, config.test_fraction
+        )));
+    }
+    fs::create_dir_all(out).map_err(|source| VaeError::Io {
+        path: out.to_path_buf(),
+        source,
+    })?;
+    tch::manual_seed(config.seed as i64);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let vae = Vae::new(vs.root(), config.latents);
+    let mut adam = Adam::new(&vs, config.lr, 0.9, 0.999);
+    let all = images_to_tensor(images, Device::Cpu);
+    let mut order: Vec<i64> = (0..m as i64).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    order.shuffle(&mut rng);
+    let test_count = ((m as f64 * config.test_fraction) as usize).min(m - 1);
+    let test = all.index_select(0, &Tensor::from_slice(&order[..test_count]));
+    let mut train_idx = order[test_count..].to_vec();
+    let mut records = Vec::new();
+    let log_path = out.join("losses.jsonl");
+    let mut log = String::new();
+    for epoch in 1..=config.epochs {
+        let start = Instant::now();
+        train_idx.shuffle(&mut rng);
+        let (mut total, mut recon, mut kl, mut batches) = (0.0, 0.0, 0.0, 0.0);
+        for chunk in train_idx.chunks(config.batch as usize) {
+            let x = all.index_select(0, &Tensor::from_slice(chunk));
+            let (loss, r, k) = vae.loss(&x, config.beta);
+            adam.backward_step(&loss);
+            total += loss.double_value(&[]);
+            recon += r.double_value(&[]);
+            kl += k.double_value(&[]);
+            batches += 1.0;
+        }
+        let test_loss = if test_count > 0 {
+            tch::no_grad(|| vae.loss(&test, config.beta).0.double_value(&[]))
+        } else {
+            f64::NAN
+        };
+        let record = EpochRecord {
+            epoch,
+            train_loss: total / batches,
+            train_reconstruction: recon / batches,
+            train_kl: kl / batches,
+            test_loss,
+            seconds: start.elapsed().as_secs_f64(),
+        };
+        if !record.train_loss.is_finite() {
+            return Err(VaeError::NonFinite { epoch });
+        }
+        log.push_str(&serde_json::to_string(&record).unwrap_or_default());
+        log.push('\n');
+        on_epoch(&record);
+        records.push(record);
+    }
+    fs::write(&log_path, log).map_err(|source| VaeError::Io {
+        path: log_path.clone(),
+        source,
+    })?;
+    let weights = out.join("vae.safetensors");
+    vs.save(&weights).map_err(|source| VaeError::Torch {
+        path: weights.clone(),
+        source,
+    })?;
+    let info = VaeInfo {
+        kind: "vae".into(),
+        latents: config.latents as usize,
+        config: config.clone(),
+    };
+    let info_path = out.join("model.json");
+    fs::write(
+        &info_path,
+        serde_json::to_string_pretty(&info).unwrap_or_default(),
+    )
+    .map_err(|source| VaeError::Io {
+        path: info_path.clone(),
+        source,
+    })?;
+    Ok((vs, vae, records))
+}
+
+/// Loads a trained VAE from its output folder.
+pub fn load(dir: &Path) -> Result<(VaeInfo, nn::VarStore, Vae), VaeError> {
+    let info_path = dir.join("model.json");
+    let text = fs::read_to_string(&info_path).map_err(|source| VaeError::Io {
+        path: info_path.clone(),
+        source,
+    })?;
+    let info: VaeInfo = serde_json::from_str(&text).map_err(|e| {
+        VaeError::Data(format!(
+            "{}: not a VAE model description ({e})",
+            info_path.display()
+        ))
+    })?;
+    let mut vs = nn::VarStore::new(Device::Cpu);
+    let vae = Vae::new(vs.root(), info.latents as i64);
+    let weights = dir.join("vae.safetensors");
+    vs.load(&weights).map_err(|source| VaeError::Torch {
+        path: weights.clone(),
+        source,
+    })?;
+    Ok((info, vs, vae))
+}
+
+/// Encoder means in batches of 256.
+pub fn encode_means(vae: &Vae, images: &Tensor) -> Tensor {
+    tch::no_grad(|| {
+        let n = images.size()[0];
+        let chunks: Vec<Tensor> = (0..n)
+            .step_by(256)
+            .map(|s| vae.encode(&images.narrow(0, s, (n - s).min(256))).0)
+            .collect();
+        Tensor::cat(&chunks, 0)
+    })
+}
+
+/// Reconstructions (through the mean, no sampling), for pictures.
+pub fn reconstruct(vae: &Vae, images: &Tensor) -> Tensor {
+    tch::no_grad(|| vae.decode(&vae.encode(images).0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shapes_follow_the_reference() {
+        tch::manual_seed(0);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let vae = Vae::new(vs.root(), 16);
+        let x = Tensor::rand([3, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let (mu, logvar) = vae.encode(&x);
+        assert_eq!(mu.size(), [3, 16]);
+        assert!(logvar.min().double_value(&[]) >= (1e-3f64).ln() - 1e-6);
+        let y = vae.decode(&mu);
+        assert_eq!(y.size(), [3, 3, 48, 48]);
+    }
+
+    #[test]
+    fn training_lowers_the_loss_on_structured_images() {
+        let dir = tempfile::tempdir().unwrap();
+        // Images that differ by the position of a bright square: a VAE can learn them quickly.
+        let mut images = Vec::new();
+        for i in 0..32usize {
+            for p in 0..48 * 48 {
+                let (r, c) = (p / 48, p % 48);
+                let on = r / 12 == i % 4 && c / 12 == (i / 4) % 4;
+                images.extend(if on { [230u8, 230, 230] } else { [20, 20, 20] });
+            }
+        }
+        let config = VaeConfig {
+            latents: 8,
+            beta: 0.1,
+            batch: 16,
+            epochs: 15,
+            ..Default::default()
+        };
+        let (_, _, records) = train(&config, &images, dir.path(), |_| {}).unwrap();
+        let (first, last) = (records[0].train_loss, records.last().unwrap().train_loss);
+        assert!(last < 0.7 * first, "loss {first} -> {last}");
+        let (info, _, vae) = load(dir.path()).unwrap();
+        assert_eq!(info.latents, 8);
+        assert_eq!(
+            encode_means(&vae, &images_to_tensor(&images, Device::Cpu)).size(),
+            [32, 8]
+        );
+    }
+}
