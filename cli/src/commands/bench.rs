@@ -17,6 +17,24 @@ pub enum Bench {
     /// Milliseconds per rank-pairing iteration (D+E step on 64 real and 64 fake pairs, then G step),
     /// against the same networks, batch and optimiser in PyTorch.
     Disentangle(DisentangleArgs),
+    /// Milliseconds per beta-VAE training step (batch 128, 256 latents), against the same network in PyTorch.
+    Vae(VaeArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct VaeArgs {
+    /// Timed steps per implementation (after 5 warm-up steps).
+    #[arg(long, default_value_t = 50)]
+    iters: usize,
+    /// Torch intra-op threads for both implementations [default: all cores].
+    #[arg(long)]
+    threads: Option<i32>,
+    /// Python interpreter with torch [default: $WSC_PYTHON, else the venv deploy/setup made].
+    #[arg(long)]
+    python: Option<PathBuf>,
+    /// Skip the PyTorch baseline.
+    #[arg(long)]
+    no_baseline: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -64,6 +82,81 @@ const WARMUP_STEPS: usize = 20;
 const BASELINE_SCRIPT: &str = include_str!("../../../bench/env_step.py");
 const DISENTANGLE_SCRIPT: &str = include_str!("../../../bench/disentangle_step.py");
 const DISENTANGLE_WARMUP: usize = 5;
+const VAE_SCRIPT: &str = include_str!("../../../bench/vae_step.py");
+
+/// Runs a PyTorch baseline script (embedded in the binary) and returns its `ms_per_iter`.
+fn torch_baseline(
+    python: Option<PathBuf>,
+    file: &str,
+    script_text: &str,
+    args: &[String],
+) -> anyhow::Result<f64> {
+    let python = python_interpreter(python)?;
+    let scratch = tempfile_dir()?;
+    let script = scratch.join(file);
+    std::fs::write(&script, script_text)
+        .with_context(|| format!("writing {}", script.display()))?;
+    let output = Command::new(&python)
+        .arg(&script)
+        .args(args)
+        .output()
+        .with_context(|| format!("running the PyTorch baseline with {}", python.display()));
+    let _ = std::fs::remove_dir_all(&scratch);
+    let output = output?;
+    if !output.status.success() {
+        bail!(
+            "the PyTorch baseline failed ({}): {}",
+            output.status,
+            String::from_utf8_lossy(&output.stderr).trim()
+        );
+    }
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let report: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap_or_default())
+        .with_context(|| format!("reading the baseline's report {stdout:?}"))?;
+    report["ms_per_iter"]
+        .as_f64()
+        .context("the baseline's report has no ms_per_iter")
+}
+
+fn vae(args: VaeArgs) -> anyhow::Result<ExitCode> {
+    use tch::{nn, Device, Kind, Tensor};
+    if args.iters == 0 {
+        bail!("--iters must be at least 1");
+    }
+    let threads = super::set_torch_threads(args.threads);
+    tch::manual_seed(0);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let model = wsc_models::vae::Vae::new(vs.root(), 256);
+    let mut adam = wsc_models::adam::Adam::new(&vs, 1e-3, 0.9, 0.999);
+    let x = Tensor::rand([128, 3, 48, 48], (Kind::Float, Device::Cpu));
+    let mut step = || adam.backward_step(&model.loss(&x, 20.0).0);
+    for _ in 0..DISENTANGLE_WARMUP {
+        step();
+    }
+    let start = Instant::now();
+    for _ in 0..args.iters {
+        step();
+    }
+    let rust_ms = start.elapsed().as_secs_f64() * 1000.0 / args.iters as f64;
+    println!(
+        "beta-VAE training step, batch 128, 256 latents, {threads} threads, {} timed steps",
+        args.iters
+    );
+    println!("{:<28} {:>10}", "implementation", "ms/step");
+    println!("{:<28} {:>10.2}", "wsc (tch, fp32)", rust_ms);
+    if !args.no_baseline {
+        let script_args = [
+            "--iters".to_string(),
+            args.iters.to_string(),
+            "--threads".into(),
+            threads.to_string(),
+        ];
+        let python_ms = torch_baseline(args.python, "vae_step.py", VAE_SCRIPT, &script_args)?;
+        println!("{:<28} {:>10.2}", "PyTorch from Python, fp32", python_ms);
+        println!("speed-up (PyTorch / wsc): {:.2}x", python_ms / rust_ms);
+    }
+    Ok(ExitCode::SUCCESS)
+}
 
 fn disentangle(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
     use tch::{Device, Kind, Tensor};
@@ -72,12 +165,7 @@ fn disentangle(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
     if args.iters == 0 || args.factors == 0 {
         bail!("--iters and --factors must be at least 1");
     }
-    let threads = args.threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get() as i32)
-            .unwrap_or(1)
-    });
-    tch::set_num_threads(threads);
+    let threads = super::set_torch_threads(args.threads);
     tch::manual_seed(0);
     let k = args.factors;
     let labelled: Vec<usize> = (0..k).collect();
@@ -115,42 +203,22 @@ fn disentangle(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
         );
     }
     if !args.no_baseline {
-        let python = python_interpreter(args.python)?;
-        let scratch = tempfile_dir()?;
-        let script = scratch.join("disentangle_step.py");
-        std::fs::write(&script, DISENTANGLE_SCRIPT)
-            .with_context(|| format!("writing {}", script.display()))?;
-        let output = Command::new(&python)
-            .arg(&script)
-            .args([
-                "--iters",
-                &args.iters.to_string(),
-                "--warmup",
-                &DISENTANGLE_WARMUP.to_string(),
-            ])
-            .args([
-                "--factors",
-                &k.to_string(),
-                "--threads",
-                &threads.to_string(),
-            ])
-            .output()
-            .with_context(|| format!("running the PyTorch baseline with {}", python.display()))?;
-        let _ = std::fs::remove_dir_all(&scratch);
-        if !output.status.success() {
-            bail!(
-                "the PyTorch baseline failed ({}): {}",
-                output.status,
-                String::from_utf8_lossy(&output.stderr).trim()
-            );
-        }
-        let stdout = String::from_utf8_lossy(&output.stdout);
-        let report: serde_json::Value =
-            serde_json::from_str(stdout.lines().last().unwrap_or_default())
-                .with_context(|| format!("reading the baseline's report {stdout:?}"))?;
-        let python_ms = report["ms_per_iter"]
-            .as_f64()
-            .context("the baseline's report has no ms_per_iter")?;
+        let script_args = [
+            "--iters".to_string(),
+            args.iters.to_string(),
+            "--warmup".into(),
+            DISENTANGLE_WARMUP.to_string(),
+            "--factors".into(),
+            k.to_string(),
+            "--threads".into(),
+            threads.to_string(),
+        ];
+        let python_ms = torch_baseline(
+            args.python,
+            "disentangle_step.py",
+            DISENTANGLE_SCRIPT,
+            &script_args,
+        )?;
         println!("{:<28} {:>10.1}", "PyTorch from Python, fp32", python_ms);
         println!("speed-up (PyTorch / wsc): {:.2}x", python_ms / rust_ms);
     }
@@ -161,6 +229,7 @@ pub fn run(bench: Bench) -> anyhow::Result<ExitCode> {
     match bench {
         Bench::Env(args) => env(args),
         Bench::Disentangle(args) => disentangle(args),
+        Bench::Vae(args) => vae(args),
     }
 }
 

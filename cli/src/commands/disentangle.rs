@@ -52,12 +52,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         train.factor_count(),
         eval.factor_count()
     );
-    let threads = args.threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get() as i32)
-            .unwrap_or(1)
-    });
-    tch::set_num_threads(threads);
+    let threads = super::set_torch_threads(args.threads);
     let config = DisentangleConfig {
         iters: args.iters,
         seed: args.seed,

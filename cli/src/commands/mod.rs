@@ -6,3 +6,14 @@ pub mod disentangle;
 pub mod encode;
 pub mod envs;
 pub mod vae;
+
+/// Sets torch's intra-op threads to `threads`, or to every core when not given, and returns the count.
+pub fn set_torch_threads(threads: Option<i32>) -> i32 {
+    let threads = threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get() as i32)
+            .unwrap_or(1)
+    });
+    tch::set_num_threads(threads);
+    threads
+}

@@ -43,9 +43,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         20.0
     });
-    if let Some(t) = args.threads {
-        tch::set_num_threads(t);
-    }
+    super::set_torch_threads(args.threads);
     let config = VaeConfig {
         latents: args.latents,
         beta,
