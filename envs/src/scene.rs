@@ -223,6 +223,8 @@ pub fn mjcf(task: &Task) -> String {
     x
 }
 
+/// The hands carry a visual-only wrist rod and a bright knob: at 48x48 a bare 3 cm pusher is a 3-pixel
+/// blob, and a representation can only learn where the hand is from pixels that move with it.
 fn push_body(x: &mut String, pucks: usize, table: &str) {
     let view = View {
         lookat: [0.0, 0.6, 0.0],
@@ -239,7 +241,8 @@ fn push_body(x: &mut String, pucks: usize, table: &str) {
       <joint name="hand_x" type="slide" axis="1 0 0" damping="2"/>
       <joint name="hand_y" type="slide" axis="0 1 0" damping="2"/>
       <geom name="pusher" type="cylinder" size="{hr} 0.035" rgba="0.85 0.85 0.85 1" mass="0.2"/>
-      <geom name="knob" type="sphere" size="0.02" pos="0 0 0.035" rgba="0.3 0.3 0.3 1" mass="0.05"/>
+      <geom name="knob" type="sphere" size="0.024" pos="0 0 0.04" rgba="0.92 0.92 0.95 1" mass="0.05"/>
+      <geom name="wrist" type="capsule" fromto="0 0 0.06 0 0 0.2" size="0.014" rgba="0.25 0.25 0.3 1" contype="0" conaffinity="0" mass="0"/>
     </body>
 "#,
         camera = view.mjcf(),
@@ -332,7 +335,8 @@ fn door_body(x: &mut String, table: &str) {
       <joint name="hand_x" type="slide" axis="1 0 0" damping="2"/>
       <joint name="hand_y" type="slide" axis="0 1 0" damping="2"/>
       <joint name="hand_z" type="slide" axis="0 0 1" damping="2"/>
-      <geom name="hand" type="sphere" size="0.018" rgba="0.85 0.85 0.85 1" mass="0.2"/>
+      <geom name="hand" type="sphere" size="0.018" rgba="0.92 0.92 0.95 1" mass="0.2"/>
+      <geom name="wrist" type="capsule" fromto="0 0 0.02 0 0 0.16" size="0.012" rgba="0.25 0.25 0.3 1" contype="0" conaffinity="0" mass="0"/>
       <geom name="hook" type="capsule" fromto="0 0 0 0 0 -{hl}" size="{hr}" rgba="0.3 0.3 0.3 1" mass="0.02"/>
     </body>
     <body name="door" pos="{dx} {dy} {dz}">
