@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use rand::seq::SliceRandom;
+use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -29,7 +30,9 @@ pub struct VaeConfig {
     pub beta: f64,
     pub batch: i64,
     pub lr: f64,
+    /// Epochs as the reference counts them: `batches_per_epoch` batches drawn with replacement.
     pub epochs: u64,
+    pub batches_per_epoch: u64,
     /// Fraction of the training images held out for the test loss.
     pub test_fraction: f64,
     pub seed: u64,
@@ -37,12 +40,14 @@ pub struct VaeConfig {
 
 impl Default for VaeConfig {
     fn default() -> Self {
+        // Reference pretraining: 1000 epochs of 100 batches of 128.
         Self {
             latents: 256,
             beta: 20.0,
             batch: 128,
             lr: 1e-3,
-            epochs: 100,
+            epochs: 1000,
+            batches_per_epoch: 100,
             test_fraction: 0.1,
             seed: 0,
         }
@@ -262,16 +267,18 @@ pub fn train(
     order.shuffle(&mut rng);
     let test_count = ((m as f64 * config.test_fraction) as usize).min(m - 1);
     let test = all.index_select(0, &Tensor::from_slice(&order[..test_count]));
-    let mut train_idx = order[test_count..].to_vec();
+    let train_idx = order[test_count..].to_vec();
     let mut records = Vec::new();
     let log_path = out.join("losses.jsonl");
     let mut log = String::new();
     for epoch in 1..=config.epochs {
         let start = Instant::now();
-        train_idx.shuffle(&mut rng);
         let (mut total, mut recon, mut kl, mut batches) = (0.0, 0.0, 0.0, 0.0);
-        for chunk in train_idx.chunks(config.batch as usize) {
-            let x = all.index_select(0, &Tensor::from_slice(chunk));
+        for _ in 0..config.batches_per_epoch {
+            let picks: Vec<i64> = (0..config.batch)
+                .map(|_| train_idx[rng.gen_range(0..train_idx.len())])
+                .collect();
+            let x = all.index_select(0, &Tensor::from_slice(&picks));
             let (loss, r, k) = vae.loss(&x, config.beta);
             adam.backward_step(&loss);
             total += loss.double_value(&[]);

@@ -17,9 +17,12 @@ pub struct Args {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
-    /// Passes over the training images.
-    #[arg(long, default_value_t = 100)]
+    /// Epochs of --batches-per-epoch batches of 128 drawn with replacement (reference pretraining: 1000
+    /// epochs of 100 batches).
+    #[arg(long, default_value_t = 1000)]
     epochs: u64,
+    #[arg(long, default_value_t = 100)]
+    batches_per_epoch: u64,
     /// KL weight [default: 30 for Pickup tasks, else 20].
     #[arg(long)]
     beta: Option<f64>,
