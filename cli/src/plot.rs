@@ -28,7 +28,7 @@ pub fn line_chart(
     series: &[Series],
     y_limits: (f64, f64),
     out: impl Write,
-) -> Result<(), png::EncodingError> {
+) -> Result<(), wsc_envs::preview::PngError> {
     let (width, height) = (640usize, 400usize);
     let (left, right, top, bottom) = (50usize, 150usize, 30usize, 40usize);
     let mut canvas = vec![255u8; width * height * 3];
@@ -113,10 +113,5 @@ pub fn line_chart(
             PALETTE[i % PALETTE.len()],
         );
     }
-    let mut encoder = png::Encoder::new(out, width as u32, height as u32);
-    encoder.set_color(png::ColorType::Rgb);
-    encoder.set_depth(png::BitDepth::Eight);
-    let mut writer = encoder.write_header()?;
-    writer.write_image_data(&canvas)?;
-    writer.finish()
+    wsc_envs::preview::write_rgb_png(width, height, &canvas, out)
 }

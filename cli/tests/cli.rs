@@ -11,6 +11,22 @@ fn wsc(args: &[&str]) -> Output {
         .expect("wsc runs")
 }
 
+/// `wsc dataset` into `out`, asserting success.
+fn dataset(env: &str, images: &str, pairs: &str, out: &Path) {
+    let o = wsc(&[
+        "dataset",
+        "--env",
+        env,
+        "--images",
+        images,
+        "--pairs",
+        pairs,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -71,18 +87,7 @@ assert not np.array_equal(t["factors"], e["factors"]), "train and eval sets are 
 fn dataset_files_match_the_documented_format() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("d");
-    let o = wsc(&[
-        "dataset",
-        "--env",
-        "push3",
-        "--images",
-        "24",
-        "--pairs",
-        "300",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    dataset("push3", "24", "300", &out);
     let report = numpy_check(CHECK_FORMAT, &out);
     assert!(
         report.contains("train 24 300 8") && report.contains("eval 24 300 8"),
@@ -332,18 +337,7 @@ fn disentangle_then_encode_reproduces_the_recorded_correlations() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     let model = dir.path().join("model");
-    let o = wsc(&[
-        "dataset",
-        "--env",
-        "push1",
-        "--images",
-        "40",
-        "--pairs",
-        "300",
-        "--out",
-        data.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    dataset("push1", "40", "300", &data);
     let o = wsc(&[
         "disentangle",
         "--data",
@@ -439,18 +433,7 @@ fn vae_trains_draws_reconstructions_and_encodes() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     let model = dir.path().join("vae");
-    let o = wsc(&[
-        "dataset",
-        "--env",
-        "pickup",
-        "--images",
-        "24",
-        "--pairs",
-        "20",
-        "--out",
-        data.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    dataset("pickup", "24", "20", &data);
     let o = wsc(&[
         "vae",
         "--data",

@@ -3,6 +3,9 @@
 
 use std::io::Write;
 
+/// The PNG encoder's error, for callers that draw their own canvases with [`write_rgb_png`].
+pub use png::EncodingError as PngError;
+
 use crate::font::{draw_text, CELL_WIDTH, LINE_HEIGHT};
 use crate::scene::IMAGE_SIZE;
 
@@ -57,11 +60,21 @@ pub fn preview_png(
             );
         }
     }
+    write_rgb_png(width, height, &canvas, out)
+}
+
+/// Encodes an 8-bit RGB canvas (rows top to bottom) as PNG.
+pub fn write_rgb_png(
+    width: usize,
+    height: usize,
+    rgb: &[u8],
+    out: impl Write,
+) -> Result<(), png::EncodingError> {
     let mut encoder = png::Encoder::new(out, width as u32, height as u32);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
     let mut writer = encoder.write_header()?;
-    writer.write_image_data(&canvas)?;
+    writer.write_image_data(rgb)?;
     writer.finish()
 }
 
