@@ -1,7 +1,7 @@
 //! `wsc bench ...`: each benchmark prints its own figure next to a named baseline measured in the same
 //! invocation, and the ratio, because these machines are too noisy to compare numbers across runs.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 use std::time::Instant;
 
@@ -94,28 +94,35 @@ fn torch_baseline(
     let python = python_interpreter(python)?;
     let scratch = tempfile_dir()?;
     let script = scratch.join(file);
-    std::fs::write(&script, script_text)
-        .with_context(|| format!("writing {}", script.display()))?;
-    let output = Command::new(&python)
-        .arg(&script)
-        .args(args)
-        .output()
-        .with_context(|| format!("running the PyTorch baseline with {}", python.display()));
+    let result = std::fs::write(&script, script_text)
+        .with_context(|| format!("writing {}", script.display()))
+        .and_then(|()| run_baseline(&python, &script, args, "ms_per_iter"));
     let _ = std::fs::remove_dir_all(&scratch);
-    let output = output?;
+    result
+}
+
+/// Runs a baseline script and reads `key` from the JSON line it prints last.
+fn run_baseline(python: &Path, script: &Path, args: &[String], key: &str) -> anyhow::Result<f64> {
+    let output = Command::new(python)
+        .arg(script)
+        .args(args)
+        .env("MUJOCO_GL", "egl")
+        .output()
+        .with_context(|| format!("running the baseline with {}", python.display()))?;
     if !output.status.success() {
         bail!(
-            "the PyTorch baseline failed ({}): {}",
+            "the baseline failed ({}): {}",
             output.status,
             String::from_utf8_lossy(&output.stderr).trim()
         );
     }
     let stdout = String::from_utf8_lossy(&output.stdout);
-    let report: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap_or_default())
-        .with_context(|| format!("reading the baseline's report {stdout:?}"))?;
-    report["ms_per_iter"]
+    let line = stdout.lines().last().unwrap_or_default();
+    let report: serde_json::Value = serde_json::from_str(line)
+        .with_context(|| format!("reading the baseline's report {line:?}"))?;
+    report[key]
         .as_f64()
-        .context("the baseline's report has no ms_per_iter")
+        .with_context(|| format!("the baseline's report has no {key}"))
 }
 
 fn vae(args: VaeArgs) -> anyhow::Result<ExitCode> {
@@ -267,14 +274,16 @@ fn env(args: EnvArgs) -> anyhow::Result<ExitCode> {
     );
     for task in tasks {
         let actions = actions(task, args.steps);
+        let baseline_args = match &python {
+            Some(_) => env_baseline_args(&scratch, task, &actions, args.steps)?,
+            None => Vec::new(),
+        };
         let mut rust = Vec::new();
         let mut baseline = Vec::new();
         for _ in 0..args.rounds {
             rust.push(rust_ms_per_step(task, &actions)?);
             if let Some(py) = &python {
-                baseline.push(python_ms_per_step(
-                    py, &script, &scratch, task, &actions, args.steps,
-                )?);
+                baseline.push(run_baseline(py, &script, &baseline_args, "ms_per_step")?);
             }
         }
         let rust_ms = median(&mut rust);
@@ -327,79 +336,58 @@ fn rust_ms_per_step(task: &'static Task, actions: &[f32]) -> anyhow::Result<f64>
     Ok(start.elapsed().as_secs_f64() * 1000.0 / steps as f64)
 }
 
-fn python_ms_per_step(
-    python: &PathBuf,
-    script: &PathBuf,
-    scratch: &std::path::Path,
+/// Writes the MJCF, the start state (the Rust env's after `reset(0)`) and the action sequence for the
+/// Python baseline once per task, and returns the script arguments that point at them.
+fn env_baseline_args(
+    scratch: &Path,
     task: &'static Task,
     actions: &[f32],
     steps: usize,
-) -> anyhow::Result<f64> {
-    let xml = scratch.join(format!("{}.xml", task.name));
-    std::fs::write(&xml, scene::mjcf(task))
-        .with_context(|| format!("writing {}", xml.display()))?;
-    let state_file = scratch.join(format!("{}.state.json", task.name));
+) -> anyhow::Result<Vec<String>> {
+    let write = |name: String, bytes: Vec<u8>| -> anyhow::Result<String> {
+        let path = scratch.join(name);
+        std::fs::write(&path, bytes).with_context(|| format!("writing {}", path.display()))?;
+        Ok(path.to_string_lossy().into_owned())
+    };
+    let xml = write(format!("{}.xml", task.name), scene::mjcf(task).into_bytes())?;
     let mut env = Env::new(task)?;
     env.reset(0)?;
     let state = serde_json::to_vec(&env.physics_state()).context("encoding the start state")?;
-    drop(env);
-    std::fs::write(&state_file, state)
-        .with_context(|| format!("writing {}", state_file.display()))?;
-    let actions_file = scratch.join(format!("{}.actions.f32", task.name));
-    let bytes: Vec<u8> = actions.iter().flat_map(|a| a.to_le_bytes()).collect();
-    std::fs::write(&actions_file, bytes)
-        .with_context(|| format!("writing {}", actions_file.display()))?;
+    let state = write(format!("{}.state.json", task.name), state)?;
+    let actions = write(
+        format!("{}.actions.f32", task.name),
+        actions.iter().flat_map(|a| a.to_le_bytes()).collect(),
+    )?;
     let (bx, by, bz) = scene::hand_box(task);
     let axes = match task.family {
         Family::Push { .. } => "xy",
         Family::Pickup => "yzg",
         Family::Door => "xyz",
     };
-    let output = Command::new(python)
-        .arg(script)
-        .args([
-            "--xml",
-            &xml.to_string_lossy(),
-            "--steps",
-            &steps.to_string(),
-        ])
-        .args([
-            "--actions",
-            &actions_file.to_string_lossy(),
-            "--state",
-            &state_file.to_string_lossy(),
-        ])
-        .args([
-            "--warmup",
-            &WARMUP_STEPS.to_string(),
-            "--substeps",
-            &task.substeps().to_string(),
-        ])
-        .args([
-            "--scale",
-            &wsc_envs::env::ACTION_SCALE.to_string(),
-            "--action-axes",
-            axes,
-            "--box",
-        ])
-        .args([bx[0], bx[1], by[0], by[1], bz[0], bz[1]].map(|v| v.to_string()))
-        .env("MUJOCO_GL", "egl")
-        .output()
-        .with_context(|| format!("running the Python baseline with {}", python.display()))?;
-    if !output.status.success() {
-        bail!(
-            "the Python baseline failed ({}): {}",
-            output.status,
-            String::from_utf8_lossy(&output.stderr).trim()
-        );
-    }
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let line = stdout.lines().last().unwrap_or_default();
-    let report: serde_json::Value = serde_json::from_str(line)
-        .with_context(|| format!("reading the baseline's report {line:?}"))?;
-    report["ms_per_step"]
-        .as_f64()
-        .context("the baseline's report has no ms_per_step")
+    let mut args: Vec<String> = [
+        "--xml",
+        &xml,
+        "--steps",
+        &steps.to_string(),
+        "--actions",
+        &actions,
+        "--state",
+        &state,
+        "--warmup",
+        &WARMUP_STEPS.to_string(),
+        "--substeps",
+        &task.substeps().to_string(),
+        "--scale",
+        &wsc_envs::env::ACTION_SCALE.to_string(),
+        "--action-axes",
+        axes,
+        "--box",
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .collect();
+    args.extend([bx[0], bx[1], by[0], by[1], bz[0], bz[1]].map(|v| v.to_string()));
+    Ok(args)
 }
 
 /// `--python`, else `$WSC_PYTHON`, else the venv that deploy/setup creates in the cache.
