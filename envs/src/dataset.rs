@@ -424,34 +424,34 @@ pub fn load(path: &Path) -> Result<WeakDataset, EnvError> {
         ))
     };
 
+    // The error is worded before the array's data is moved out, so nothing large is copied.
     let images = take("images")?;
-    let NpyData::U8(image_bytes) = images.data.clone() else {
-        return Err(shape_error("images", "uint8 (M, 48, 48, 3)", &images));
+    let images_error = shape_error("images", "uint8 (M, 48, 48, 3) with M >= 2", &images);
+    let m = images.shape.first().copied().unwrap_or(0);
+    let images_shape_ok =
+        images.shape.len() == 4 && images.shape[1..] == [IMAGE_SIZE, IMAGE_SIZE, 3] && m >= 2;
+    let NpyData::U8(image_bytes) = images.data else {
+        return Err(images_error);
     };
-    if images.shape.len() != 4
-        || images.shape[1..] != [IMAGE_SIZE, IMAGE_SIZE, 3]
-        || images.shape[0] < 2
-    {
-        return Err(shape_error(
-            "images",
-            "uint8 (M, 48, 48, 3) with M >= 2",
-            &images,
-        ));
+    if !images_shape_ok {
+        return Err(images_error);
     }
-    let m = images.shape[0];
 
     let factors = take("factors")?;
-    let NpyData::F32(factor_values) = factors.data.clone() else {
-        return Err(shape_error("factors", "float32 (M, K)", &factors));
+    let factors_error = shape_error(
+        "factors",
+        &format!("float32 ({m}, K) to match images"),
+        &factors,
+    );
+    let factors_shape_ok =
+        factors.shape.len() == 2 && factors.shape[0] == m && factors.shape[1] > 0;
+    let k = factors.shape.get(1).copied().unwrap_or(0);
+    let NpyData::F32(factor_values) = factors.data else {
+        return Err(factors_error);
     };
-    if factors.shape.len() != 2 || factors.shape[0] != m || factors.shape[1] == 0 {
-        return Err(shape_error(
-            "factors",
-            &format!("float32 ({m}, K) to match images"),
-            &factors,
-        ));
+    if !factors_shape_ok {
+        return Err(factors_error);
     }
-    let k = factors.shape[1];
     if let Some(i) = factor_values.iter().position(|v| !v.is_finite()) {
         return Err(bad(format!(
             "array factors holds {} at image {}, factor {}",

@@ -41,6 +41,19 @@ impl Precision {
     }
 }
 
+/// `f` over `images` in batches of 256 along the first dimension, without gradients, concatenated.
+/// Encoding a whole dataset at once would hold every activation of every image.
+pub fn in_batches(images: &Tensor, f: impl Fn(&Tensor) -> Tensor) -> Tensor {
+    tch::no_grad(|| {
+        let n = images.size()[0];
+        let chunks: Vec<Tensor> = (0..n)
+            .step_by(256)
+            .map(|start| f(&images.narrow(0, start, (n - start).min(256))))
+            .collect();
+        Tensor::cat(&chunks, 0)
+    })
+}
+
 /// The same values, laid out NHWC in memory.
 pub fn channels_last(x: &Tensor) -> Tensor {
     x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])

@@ -445,20 +445,9 @@ fn set_trainable(vs: &nn::VarStore, on: bool) {
     }
 }
 
-/// Encoder means in batches of 256, no gradients, evaluation mode.
+/// Encoder means, in batches, evaluation mode.
 pub fn encode_means(encoder: &Encoder, images: &Tensor) -> Tensor {
-    tch::no_grad(|| {
-        let n = images.size()[0];
-        let chunks: Vec<Tensor> = (0..n)
-            .step_by(256)
-            .map(|start| {
-                encoder
-                    .forward(&images.narrow(0, start, (n - start).min(256)), false)
-                    .0
-            })
-            .collect();
-        Tensor::cat(&chunks, 0)
-    })
+    crate::compute::in_batches(images, |x| encoder.forward(x, false).0)
 }
 
 /// -mean over the batch of log N(z; mean, diag std^2), summed over dimensions.

@@ -356,16 +356,9 @@ pub fn load(dir: &Path) -> Result<(VaeInfo, nn::VarStore, Vae), VaeError> {
     Ok((info, vs, vae))
 }
 
-/// Encoder means in batches of 256.
+/// Encoder means, in batches.
 pub fn encode_means(vae: &Vae, images: &Tensor) -> Tensor {
-    tch::no_grad(|| {
-        let n = images.size()[0];
-        let chunks: Vec<Tensor> = (0..n)
-            .step_by(256)
-            .map(|s| vae.encode(&images.narrow(0, s, (n - s).min(256))).0)
-            .collect();
-        Tensor::cat(&chunks, 0)
-    })
+    crate::compute::in_batches(images, |x| vae.encode(x).0)
 }
 
 /// Reconstructions (through the mean, no sampling), for pictures.
