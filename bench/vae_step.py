@@ -24,9 +24,10 @@ class Vae(nn.Module):
         h = self.enc(x)
         mu, logvar = self.mu(h), self.logvar(h).abs() + math.log(1e-3)
         z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
-        recon = self.dec(torch.relu(self.fc(z)).view(-1, 64, 3, 3)).clamp(0, 1)
+        logits = self.dec(torch.relu(self.fc(z)).view(-1, 64, 3, 3))
         kl = 0.5 * (logvar.exp() + mu ** 2 - 1 - logvar).sum(1).mean()
-        return nn.functional.mse_loss(recon, x) + beta * kl
+        recon = nn.functional.binary_cross_entropy_with_logits(logits, x, reduction="sum") / x.shape[0]
+        return recon + beta * kl
 
 
 def main():

@@ -7,6 +7,7 @@
 //! * [`compute`]: channels-last layouts and bf16 arithmetic for the heavy operations.
 //! * [`adam`]: Adam whose state can be checkpointed, so training resumes exactly.
 //! * [`metrics`]: Pearson correlations between latents and factors.
+//! * [`sac`]: soft actor-critic (twin Q, automatic entropy, tanh-Gaussian policy) with checkpoints.
 //! * [`vae`]: the observation beta-VAE and its training run.
 //! * [`weights`]: VarStore <-> wire [`Weights`](wsc_proto::messages::Weights) conversion.
 //!
@@ -24,6 +25,7 @@ pub mod disentangle;
 pub mod init;
 pub mod metrics;
 pub mod rank_pairing;
+pub mod sac;
 pub mod spectral_norm;
 pub mod vae;
 pub mod weights;

@@ -4,8 +4,13 @@
 //! Encoder: conv 16 k5 s3 (15x15), conv 32 k3 s2 (7x7), conv 64 k3 s2 (3x3), ReLU after each, flatten
 //! (576), linear 576; heads mu = linear(576 -> L) and logvar = log(1e-3) + |linear(576 -> L)|.
 //! Decoder: linear(L -> 576), ReLU, (64, 3, 3), conv-transpose 32 k3 s2 (7), 16 k3 s2 (15), 3 k6 s3 (48),
-//! ReLU between, output clamped to [0, 1]. Loss: MSE averaged over pixels + beta * KL summed over latent
-//! dimensions and averaged over the batch.
+//! ReLU between, sigmoid output. Loss: Bernoulli negative log-likelihood summed over the 6912 pixel values
+//! + beta * KL summed over latent dimensions, both averaged over the batch.
+//!
+//! Why summed: rlkit's `ConvVAE` defaults to the Bernoulli decoder, whose log-likelihood is the mean
+//! binary cross-entropy times the image length. A per-pixel *mean* reconstruction term against beta 20
+//! on a 256-d KL makes every latent cost more than any picture detail repays: trained that way on push1
+//! the VAE collapsed to the mean image (KL 0.14 nats), which would leave the policy blind.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -163,6 +168,11 @@ impl Vae {
 
     /// Reconstruction in [0, 1] of latents z.
     pub fn decode(&self, z: &Tensor) -> Tensor {
+        self.decode_logits(z).sigmoid()
+    }
+
+    /// Pre-sigmoid decoder output (the Bernoulli logits).
+    fn decode_logits(&self, z: &Tensor) -> Tensor {
         let h = z.apply(&self.decode_fc).relu().view([-1, 64, 3, 3]);
         let last = self.deconvs.len() - 1;
         let h = self.deconvs.iter().enumerate().fold(h, |h, (i, c)| {
@@ -181,14 +191,18 @@ impl Vae {
                 out.relu()
             }
         });
-        h.clamp(0.0, 1.0)
+        h
     }
 
-    /// The beta-VAE loss and its parts (reconstruction MSE, KL).
+    /// The beta-VAE loss and its parts (reconstruction negative log-likelihood per image, KL).
     pub fn loss(&self, x: &Tensor, beta: f64) -> (Tensor, Tensor, Tensor) {
         let (mu, logvar) = self.encode(x);
         let z = &mu + Tensor::randn_like(&mu) * (&logvar * 0.5).exp();
-        let reconstruction = self.decode(&z).mse_loss(x, tch::Reduction::Mean);
+        let images = x.size()[0] as f64;
+        let reconstruction = self
+            .decode_logits(&z)
+            .binary_cross_entropy_with_logits::<Tensor>(x, None, None, tch::Reduction::Sum)
+            / images;
         let kl = ((&logvar.exp() + mu.square() - 1.0 - &logvar) * 0.5)
             .sum_dim_intlist(1, false, Kind::Float)
             .mean(Kind::Float);

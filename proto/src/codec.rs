@@ -10,7 +10,7 @@ use bincode::Options;
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Bumped whenever any message type changes shape. Receivers refuse other versions outright.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// The first bytes of every wsc binary message.
 pub const MAGIC: [u8; 4] = *b"WSC\x01";
@@ -26,6 +26,7 @@ pub enum MessageKind {
     SampleRequest = 2,
     SampleReply = 3,
     Weights = 4,
+    Admission = 5,
 }
 
 impl MessageKind {
@@ -35,6 +36,7 @@ impl MessageKind {
             2 => Self::SampleRequest,
             3 => Self::SampleReply,
             4 => Self::Weights,
+            5 => Self::Admission,
             _ => return None,
         })
     }
@@ -46,6 +48,7 @@ impl MessageKind {
             Self::SampleRequest => "sample request",
             Self::SampleReply => "sample reply",
             Self::Weights => "weights",
+            Self::Admission => "admission",
         }
     }
 }

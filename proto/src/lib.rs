@@ -11,7 +11,12 @@
 //! ```
 //! use wsc_proto::{codec::WireMessage, messages::{SampleKind, SampleRequest}};
 //!
-//! let request = SampleRequest { batch_size: 1024, kind: SampleKind::Wsc };
+//! let request = SampleRequest {
+//!     batch_size: 1024,
+//!     kind: SampleKind::Wsc,
+//!     with_images: false,
+//!     learner_version: 0,
+//! };
 //! let bytes = request.encode();
 //! assert_eq!(SampleRequest::decode(&bytes).unwrap(), request);
 //! ```

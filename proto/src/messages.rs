@@ -43,6 +43,8 @@ pub struct Episode {
     pub goal_dim: u32,
     /// K: number of raw factors per row.
     pub factor_dim: u32,
+    /// Size of the observation encoder's latent (the VAE mean the policy saw).
+    pub latent_dim: u32,
     /// `(steps + 1) x 48 x 48 x 3` RGB bytes.
     pub frames: Vec<u8>,
     /// `steps x action_dim`.
@@ -51,6 +53,8 @@ pub struct Episode {
     pub goal: Vec<f32>,
     /// `(steps + 1) x goal_dim`: e_I(s_t), normalised.
     pub achieved: Vec<f32>,
+    /// `(steps + 1) x latent_dim`: the observation encoder's mean of each frame, as the policy saw it.
+    pub observation_latents: Vec<f32>,
     /// `(steps + 1) x factor_dim`: true raw factor values (for evaluation only; never a policy input).
     pub factors: Vec<f32>,
 }
@@ -86,7 +90,16 @@ impl WireMessage for Episode {
             self.factors.len(),
             states * self.factor_dim as usize,
         )?;
+        check_len(
+            "observation_latents",
+            self.observation_latents.len(),
+            states * self.latent_dim as usize,
+        )?;
+        if self.steps == 0 {
+            return Err("an episode needs at least one step".to_string());
+        }
         check_finite("actions", &self.actions)?;
+        check_finite("observation_latents", &self.observation_latents)?;
         check_finite("goal", &self.goal)?;
         check_finite("achieved", &self.achieved)?;
         check_finite("factors", &self.factors)
@@ -111,6 +124,11 @@ pub enum SampleKind {
 pub struct SampleRequest {
     pub batch_size: u32,
     pub kind: SampleKind,
+    /// Also send the images (the learner trains on latents; image consumers such as an online VAE
+    /// ask for them).
+    pub with_images: bool,
+    /// The learner's current policy version, so the replay can drop data older than its policy lag.
+    pub learner_version: u64,
 }
 
 impl SampleRequest {
@@ -140,9 +158,13 @@ pub struct TransitionBatch {
     pub batch_size: u32,
     pub action_dim: u32,
     pub goal_dim: u32,
-    /// `batch_size x 48 x 48 x 3` each.
+    pub latent_dim: u32,
+    /// `batch_size x 48 x 48 x 3` each, or empty when the request did not ask for images.
     pub observations: Vec<u8>,
     pub next_observations: Vec<u8>,
+    /// `batch_size x latent_dim` each: the observation encoder's means.
+    pub observation_latents: Vec<f32>,
+    pub next_observation_latents: Vec<f32>,
     /// `batch_size x action_dim`.
     pub actions: Vec<f32>,
     /// `batch_size x goal_dim`: the (possibly relabelled) goals.
@@ -151,6 +173,8 @@ pub struct TransitionBatch {
     pub rewards: Vec<f32>,
     /// Oldest policy version that contributed a transition (for staleness stats).
     pub oldest_policy_version: u64,
+    /// Transitions the replay server has accepted in total: the run's env-step count.
+    pub inserted_transitions: u64,
 }
 
 /// The replay server's answer to a [`SampleRequest`].
@@ -178,17 +202,47 @@ impl WireMessage for SampleReply {
             return Ok(());
         };
         let n = b.batch_size as usize;
-        check_len("observations", b.observations.len(), n * IMAGE_BYTES)?;
+        let images = if b.observations.is_empty() {
+            0
+        } else {
+            n * IMAGE_BYTES
+        };
+        check_len("observations", b.observations.len(), images)?;
+        check_len("next_observations", b.next_observations.len(), images)?;
+        let latents = n * b.latent_dim as usize;
         check_len(
-            "next_observations",
-            b.next_observations.len(),
-            n * IMAGE_BYTES,
+            "observation_latents",
+            b.observation_latents.len(),
+            latents,
         )?;
+        check_len(
+            "next_observation_latents",
+            b.next_observation_latents.len(),
+            latents,
+        )?;
+        check_finite("observation_latents", &b.observation_latents)?;
+        check_finite("next_observation_latents", &b.next_observation_latents)?;
+        check_finite("goals", &b.goals)?;
         check_len("actions", b.actions.len(), n * b.action_dim as usize)?;
         check_len("goals", b.goals.len(), n * b.goal_dim as usize)?;
         check_len("rewards", b.rewards.len(), n)?;
         check_finite("rewards", &b.rewards)
     }
+}
+
+/// The replay server's answer on `wsc/<run>/admit`: may an actor start its next episode? This is the
+/// insert side of the samples-per-insert limiter; actors ask before each episode, so the update-to-data
+/// ratio holds however many of them run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Admission {
+    pub admitted: bool,
+    /// Why not, when not admitted.
+    pub reason: String,
+}
+
+impl WireMessage for Admission {
+    const KIND: MessageKind = MessageKind::Admission;
+    const MAX_BODY_BYTES: u64 = 4096;
 }
 
 /// One named tensor, row-major.

@@ -66,6 +66,12 @@ impl Topics {
         format!("{}/sample", self.prefix)
     }
 
+    /// `wsc/<run>/admit`: the replay server's queryable that tells an actor whether the rate limiter
+    /// admits its next episode.
+    pub fn admit(&self) -> String {
+        format!("{}/admit", self.prefix)
+    }
+
     /// `wsc/<run>/weights`.
     pub fn weights(&self) -> String {
         format!("{}/weights", self.prefix)
@@ -124,6 +130,7 @@ mod tests {
         assert_eq!(t.all_episodes(), "wsc/exp-1/episodes/*");
         assert_eq!(t.sample(), "wsc/exp-1/sample");
         assert_eq!(t.weights(), "wsc/exp-1/weights");
+        assert_eq!(t.admit(), "wsc/exp-1/admit");
         assert_eq!(
             t.stats(Role::Learner, "0").unwrap(),
             "wsc/exp-1/stats/learner/0"

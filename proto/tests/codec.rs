@@ -21,11 +21,13 @@ fn episode(steps: u32) -> Episode {
         action_dim: 2,
         goal_dim: 2,
         factor_dim: 4,
+        latent_dim: 3,
         frames: (0..states * IMAGE_BYTES).map(|i| (i % 251) as u8).collect(),
         actions: (0..steps * 2).map(|i| i as f32 * 0.01).collect(),
         goal: vec![0.25, 0.75],
         achieved: vec![0.5; states * 2],
         factors: vec![0.1; states * 4],
+        observation_latents: vec![-0.2; states * 3],
     }
 }
 
@@ -49,6 +51,8 @@ fn every_message_type_round_trips() {
     let r = SampleRequest {
         batch_size: 256,
         kind: SampleKind::SkewFit,
+        with_images: true,
+        learner_version: 9,
     };
     assert_eq!(SampleRequest::decode(&r.encode()).unwrap(), r);
 
@@ -56,12 +60,16 @@ fn every_message_type_round_trips() {
         batch_size: 2,
         action_dim: 3,
         goal_dim: 1,
+        latent_dim: 2,
         observations: vec![9; 2 * IMAGE_BYTES],
         next_observations: vec![8; 2 * IMAGE_BYTES],
+        observation_latents: vec![0.5; 4],
+        next_observation_latents: vec![0.25; 4],
         actions: vec![0.5; 6],
         goals: vec![0.1, 0.2],
         rewards: vec![-0.3, -0.4],
         oldest_policy_version: 1,
+        inserted_transitions: 100,
     });
     assert_eq!(SampleReply::decode(&batch.encode()).unwrap(), batch);
     let wait = SampleReply::NotReady {
@@ -72,6 +80,12 @@ fn every_message_type_round_trips() {
 
     let w = weights();
     assert_eq!(Weights::decode(&w.encode()).unwrap(), w);
+
+    let a = Admission {
+        admitted: false,
+        reason: "inserts are 600 ahead".into(),
+    };
+    assert_eq!(Admission::decode(&a.encode()).unwrap(), a);
 }
 
 #[test]
@@ -185,6 +199,8 @@ fn oversized_body_is_refused_before_decoding() {
     let mut bytes = SampleRequest {
         batch_size: 1,
         kind: SampleKind::Wsc,
+        with_images: false,
+        learner_version: 0,
     }
     .encode();
     bytes.resize(HEADER_LEN + 2048, 0);
@@ -203,6 +219,8 @@ fn trailing_garbage_is_malformed() {
     let mut bytes = SampleRequest {
         batch_size: 1,
         kind: SampleKind::Wsc,
+        with_images: false,
+        learner_version: 0,
     }
     .encode();
     bytes.push(0);
@@ -232,6 +250,8 @@ fn inconsistent_shapes_are_invalid() {
     let zero = SampleRequest {
         batch_size: 0,
         kind: SampleKind::Wsc,
+        with_images: false,
+        learner_version: 0,
     };
     assert!(matches!(
         SampleRequest::decode(&zero.encode()),

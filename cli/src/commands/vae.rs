@@ -66,7 +66,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             tracing::info!(
                 epoch = r.epoch,
                 loss = format!("{:.4}", r.train_loss),
-                reconstruction = format!("{:.5}", r.train_reconstruction),
+                reconstruction = format!("{:.1}", r.train_reconstruction),
                 kl = format!("{:.3}", r.train_kl),
                 test = format!("{:.4}", r.test_loss),
                 "epoch"
@@ -124,7 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     .with_context(|| format!("writing {}", chart.display()))?;
     let last = records.last().context("no epoch ran")?;
     println!(
-        "trained {} epochs into {}: train loss {:.4} (reconstruction {:.5}, KL {:.3}), test loss {:.4}",
+        "trained {} epochs into {}: train loss {:.4} (reconstruction {:.1}, KL {:.2}), test loss {:.4}",
         last.epoch,
         args.out.display(),
         last.train_loss,

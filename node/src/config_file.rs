@@ -1,0 +1,66 @@
+//! Typed configuration files. Each binary's config is a serde struct whose `Default` holds the
+//! documented defaults; a file only names what it changes, and an unknown or mistyped key is an error
+//! that names the file and the key instead of being ignored.
+
+use std::path::{Path, PathBuf};
+
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("config file {path}: {reason}")]
+    Parse { path: PathBuf, reason: String },
+}
+
+/// Reads `path` as TOML into `T`, or returns `T::default()` when there is no file.
+pub fn load<T: DeserializeOwned + Default>(path: Option<&Path>) -> Result<T, ConfigError> {
+    let Some(path) = path else {
+        return Ok(T::default());
+    };
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    toml::from_str(&text).map_err(|e| ConfigError::Parse {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
+}
+
+/// The effective configuration as TOML, for the run directory and `--print-config`.
+pub fn to_toml<T: Serialize>(config: &T) -> String {
+    toml::to_string_pretty(config).unwrap_or_else(|e| format!("# not representable as TOML: {e}\n"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Deserialize;
+
+    #[derive(Debug, Default, PartialEq, Deserialize, Serialize)]
+    #[serde(default, deny_unknown_fields)]
+    struct Example {
+        batch: u32,
+        name: String,
+    }
+
+    #[test]
+    fn partial_files_keep_defaults_and_unknown_keys_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.toml");
+        std::fs::write(&p, "batch = 7\n").unwrap();
+        let c: Example = load(Some(&p)).unwrap();
+        assert_eq!(c, Example { batch: 7, name: String::new() });
+        std::fs::write(&p, "bacth = 7\n").unwrap();
+        let err = load::<Example>(Some(&p)).unwrap_err().to_string();
+        assert!(err.contains("bacth") && err.contains("c.toml"), "{err}");
+        assert_eq!(load::<Example>(None).unwrap(), Example::default());
+    }
+}

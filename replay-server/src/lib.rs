@@ -1,0 +1,15 @@
+//! `wsc-replay`: the replay server of the distributed WSC loop (DESIGN sections 4 and 8).
+//!
+//! * [`config`]: the typed configuration and its documented defaults.
+//! * [`limiter`]: the samples-per-insert rate limiter (Reverb's semantics), validated at start.
+//! * [`store`]: episodes stored once per step up to a capacity in transitions, oldest evicted first.
+//! * [`relabel`]: WSC goal relabelling at sample time and the batch it produces.
+//! * [`checkpoint`]: the on-disk snapshot of episodes, counters and sampler state.
+//! * [`server`]: the zenoh side: episode subscriber, sample and admission queryables, stats.
+
+pub mod checkpoint;
+pub mod config;
+pub mod limiter;
+pub mod relabel;
+pub mod server;
+pub mod store;

@@ -1,0 +1,218 @@
+//! WSC relabelling at sample time (DESIGN section 8, reference section 4.2). Each sampled transition
+//! `(s_t, a_t, s_{t+1})` gets one of three goals:
+//! * with probability `rollout_goal_fraction`, the goal it was collected with;
+//! * with probability `prior_goal_fraction`, a fresh goal from Uniform(z_min, z_max) on I, which is
+//!   `[0, 1]^|I|` in the normalised goal space (the paper's p(Z_I));
+//! * otherwise a future achieved goal of the same episode: `e_I(s_k)` with k uniform in `t+1..=T`
+//!   (rlkit draws among the next-observations from t to the end, which is the same set).
+//!
+//! The reward is recomputed for that goal from the stored achieved latents:
+//! `r = -||e_I(s_{t+1}) - z_g||_2`.
+
+use rand::Rng;
+use wsc_envs::Task;
+use wsc_proto::messages::{TransitionBatch, IMAGE_BYTES};
+
+use crate::config::RelabelConfig;
+use crate::store::EpisodeStore;
+
+/// Where a relabelled goal came from (counted in stats and checked by tests).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GoalSource {
+    Rollout,
+    Prior,
+    Future,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Relabeller {
+    rollout: f32,
+    prior: f32,
+}
+
+impl Relabeller {
+    pub fn new(config: &RelabelConfig, task: &Task) -> Result<Self, String> {
+        let rollout = config.rollout_goal_fraction;
+        let prior = config.prior_goal_fraction.unwrap_or_else(|| task.goal_fraction());
+        for (what, v) in [
+            ("rollout_goal_fraction", rollout),
+            ("prior_goal_fraction", prior),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("relabel.{what} is {v}; it must lie in [0, 1]"));
+            }
+        }
+        if rollout + prior > 1.0 + 1e-6 {
+            return Err(format!(
+                "relabel fractions add up to {} (rollout {rollout} + prior {prior}); at most 1",
+                rollout + prior
+            ));
+        }
+        Ok(Self { rollout, prior })
+    }
+
+    /// The future-goal fraction is what the other two leave.
+    pub fn fractions(&self) -> (f32, f32, f32) {
+        (
+            self.rollout,
+            self.prior,
+            (1.0 - self.rollout - self.prior).max(0.0),
+        )
+    }
+
+    fn source(&self, rng: &mut impl Rng) -> GoalSource {
+        let u: f32 = rng.gen();
+        if u < self.rollout {
+            GoalSource::Rollout
+        } else if u < self.rollout + self.prior {
+            GoalSource::Prior
+        } else {
+            GoalSource::Future
+        }
+    }
+
+    /// Draws `batch` transitions uniformly from `store` (which must not be empty) and relabels them.
+    /// `counts` accumulates how many goals came from each source.
+    pub fn sample(
+        &self,
+        store: &EpisodeStore,
+        batch: u32,
+        with_images: bool,
+        rng: &mut impl Rng,
+        counts: &mut [u64; 3],
+    ) -> TransitionBatch {
+        let shapes = store.shapes().expect("sampling needs at least one episode");
+        let (n, a, g, l) = (
+            batch as usize,
+            shapes.action_dim as usize,
+            shapes.goal_dim as usize,
+            shapes.latent_dim as usize,
+        );
+        let image_bytes = if with_images { n * IMAGE_BYTES } else { 0 };
+        let mut out = TransitionBatch {
+            batch_size: batch,
+            action_dim: a as u32,
+            goal_dim: g as u32,
+            latent_dim: l as u32,
+            observations: Vec::with_capacity(image_bytes),
+            next_observations: Vec::with_capacity(image_bytes),
+            observation_latents: Vec::with_capacity(n * l),
+            next_observation_latents: Vec::with_capacity(n * l),
+            actions: Vec::with_capacity(n * a),
+            goals: Vec::with_capacity(n * g),
+            rewards: Vec::with_capacity(n),
+            oldest_policy_version: u64::MAX,
+            inserted_transitions: 0,
+        };
+        let total = store.transitions();
+        for _ in 0..n {
+            let (e, t) = store.locate(rng.gen_range(0..total));
+            let steps = e.steps as usize;
+            let source = self.source(rng);
+            counts[source as usize] += 1;
+            let goal_start = out.goals.len();
+            match source {
+                GoalSource::Rollout => out.goals.extend_from_slice(&e.goal),
+                GoalSource::Prior => out.goals.extend((0..g).map(|_| rng.gen::<f32>())),
+                GoalSource::Future => {
+                    let k = rng.gen_range(t + 1..=steps);
+                    out.goals.extend_from_slice(&e.achieved[k * g..(k + 1) * g]);
+                }
+            }
+            let achieved_next = &e.achieved[(t + 1) * g..(t + 2) * g];
+            let distance = out.goals[goal_start..]
+                .iter()
+                .zip(achieved_next)
+                .map(|(z, x)| (z - x) * (z - x))
+                .sum::<f32>()
+                .sqrt();
+            out.rewards.push(-distance);
+            out.actions.extend_from_slice(&e.actions[t * a..(t + 1) * a]);
+            out.observation_latents
+                .extend_from_slice(&e.observation_latents[t * l..(t + 1) * l]);
+            out.next_observation_latents
+                .extend_from_slice(&e.observation_latents[(t + 1) * l..(t + 2) * l]);
+            if with_images {
+                out.observations
+                    .extend_from_slice(&e.frames[t * IMAGE_BYTES..(t + 1) * IMAGE_BYTES]);
+                out.next_observations
+                    .extend_from_slice(&e.frames[(t + 1) * IMAGE_BYTES..(t + 2) * IMAGE_BYTES]);
+            }
+            out.oldest_policy_version = out.oldest_policy_version.min(e.policy_version);
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::tests::episode;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use wsc_proto::WireMessage;
+
+    #[test]
+    fn goals_follow_the_fractions_and_rewards_the_stored_latents() {
+        let task = Task::by_name("push1").unwrap();
+        let r = Relabeller::new(&RelabelConfig::default(), task).unwrap();
+        assert_eq!(r.fractions(), (0.2, 0.2, 0.6000000238418579));
+        let mut store = EpisodeStore::new(10_000);
+        for i in 0..20 {
+            store.insert(episode(i, 50)).unwrap();
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mut counts = [0; 3];
+        let b = r.sample(&store, 4000, true, &mut rng, &mut counts);
+        let mut seen = [0u64; 3];
+        for i in 0..4000 {
+            // Test episodes encode the step in the latents and images: next = this + 1.
+            let t = b.observation_latents[i * 3];
+            assert_eq!(b.next_observation_latents[i * 3], t + 1.0);
+            assert_eq!(b.observations[i * IMAGE_BYTES] as f32, t);
+            assert_eq!(b.next_observations[i * IMAGE_BYTES] as f32, t + 1.0);
+            assert_eq!(b.actions[i * 2], t);
+            let goal = [b.goals[i * 2], b.goals[i * 2 + 1]];
+            let source = if goal[1] == -1.0 {
+                GoalSource::Rollout
+            } else if goal[1] == 0.0 {
+                // A future achieved goal: step k > t of the same episode.
+                assert!(goal[0] > t && goal[0] <= 50.0, "{goal:?} at t={t}");
+                GoalSource::Future
+            } else {
+                assert!((0.0..1.0).contains(&goal[0]) && (0.0..1.0).contains(&goal[1]));
+                GoalSource::Prior
+            };
+            seen[source as usize] += 1;
+            // Achieved at t+1 is (t + 1, 0).
+            let expected = -((goal[0] - (t + 1.0)).powi(2) + goal[1].powi(2)).sqrt();
+            assert!((b.rewards[i] - expected).abs() < 1e-5);
+        }
+        assert_eq!(seen, counts);
+        for (got, p) in seen.iter().zip([0.2, 0.2, 0.6]) {
+            let share = *got as f64 / 4000.0;
+            assert!((share - p).abs() < 0.03, "{seen:?}");
+        }
+        assert_eq!(b.oldest_policy_version, 0);
+        // The batch is a valid wire message.
+        let mut reply = wsc_proto::messages::SampleReply::Batch(b);
+        assert!(reply.validate().is_ok());
+        if let wsc_proto::messages::SampleReply::Batch(b) = &mut reply {
+            b.observations.clear();
+            b.next_observations.clear();
+        }
+        assert!(reply.validate().is_ok());
+    }
+
+    #[test]
+    fn task_table_and_bad_fractions() {
+        let push3 = Task::by_name("push3").unwrap();
+        let r = Relabeller::new(&RelabelConfig::default(), push3).unwrap();
+        assert_eq!(r.fractions().1, push3.goal_fraction());
+        let bad = RelabelConfig {
+            rollout_goal_fraction: 0.7,
+            prior_goal_fraction: Some(0.5),
+        };
+        assert!(Relabeller::new(&bad, push3).unwrap_err().contains("add up to"));
+    }
+}
