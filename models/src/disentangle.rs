@@ -518,6 +518,19 @@ fn load_checkpoint(
 }
 
 /// Loads a trained encoder from a `wsc disentangle` output folder.
+/// Reads `z_range.json` of a `wsc disentangle` output folder.
+pub fn load_z_range(dir: &Path) -> Result<Vec<LatentRange>, DisentangleError> {
+    #[derive(Deserialize)]
+    struct File {
+        dims: Vec<LatentRange>,
+    }
+    let path = dir.join("z_range.json");
+    let text = fs::read_to_string(&path).map_err(io(&path))?;
+    let file: File =
+        serde_json::from_str(&text).map_err(|source| DisentangleError::Json { path, source })?;
+    Ok(file.dims)
+}
+
 pub fn load_encoder(
     dir: &Path,
 ) -> Result<(ModelInfo, tch::nn::VarStore, Encoder), DisentangleError> {

@@ -99,16 +99,17 @@ impl Conv {
 }
 
 fn dense(path: nn::Path, inputs: i64, outputs: i64) -> nn::Linear {
-    // Fully connected layers start near zero (reference: U(+-1e-3)).
+    // PyTorch's default bound, U(+-1/sqrt(fan_in)). The reference's U(+-1e-3) makes the decoder's
+    // first layer blind to z at the start (z * 1e-3), and on push1 the VAE then settled on the mean
+    // image (KL 0.25 nats after 1000 batches, for beta 20 and even beta 1) before z carried anything.
+    let bound = 1.0 / (inputs as f64).sqrt();
+    let init = nn::Init::Uniform {
+        lo: -bound,
+        up: bound,
+    };
     let config = nn::LinearConfig {
-        ws_init: nn::Init::Uniform {
-            lo: -1e-3,
-            up: 1e-3,
-        },
-        bs_init: Some(nn::Init::Uniform {
-            lo: -1e-3,
-            up: 1e-3,
-        }),
+        ws_init: init,
+        bs_init: Some(init),
         bias: true,
     };
     nn::linear(path, inputs, outputs, config)

@@ -34,6 +34,43 @@ pub fn load<T: DeserializeOwned + Default>(path: Option<&Path>) -> Result<T, Con
     })
 }
 
+/// The sections a run configuration file may have: one per process kind, plus `[sac]`, which the
+/// learner and the actors must agree on (the policy's shape).
+pub const SECTIONS: [&str; 5] = ["sac", "replay", "learner", "actor", "eval"];
+
+/// Reads section `[section]` of the run configuration file at `path` into `T` (defaults for whatever
+/// the file leaves out, `T::default()` without a file). A section name outside [`SECTIONS`] is an
+/// error, so a typo such as `[lerner]` cannot silently fall back to defaults.
+pub fn load_section<T: DeserializeOwned + Default>(
+    path: Option<&Path>,
+    section: &str,
+) -> Result<T, ConfigError> {
+    let Some(path) = path else {
+        return Ok(T::default());
+    };
+    let parse = |reason: String| ConfigError::Parse {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut table: toml::Table = toml::from_str(&text).map_err(|e| parse(e.to_string()))?;
+    if let Some(unknown) = table.keys().find(|k| !SECTIONS.contains(&k.as_str())) {
+        return Err(parse(format!(
+            "unknown section [{unknown}]; the sections are {}",
+            SECTIONS.map(|s| format!("[{s}]")).join(", ")
+        )));
+    }
+    match table.remove(section) {
+        None => Ok(T::default()),
+        Some(value) => value
+            .try_into()
+            .map_err(|e: toml::de::Error| parse(format!("in [{section}]: {e}"))),
+    }
+}
+
 /// The effective configuration as TOML, for the run directory and `--print-config`.
 pub fn to_toml<T: Serialize>(config: &T) -> String {
     toml::to_string_pretty(config).unwrap_or_else(|e| format!("# not representable as TOML: {e}\n"))
@@ -57,10 +94,40 @@ mod tests {
         let p = dir.path().join("c.toml");
         std::fs::write(&p, "batch = 7\n").unwrap();
         let c: Example = load(Some(&p)).unwrap();
-        assert_eq!(c, Example { batch: 7, name: String::new() });
+        assert_eq!(
+            c,
+            Example {
+                batch: 7,
+                name: String::new()
+            }
+        );
         std::fs::write(&p, "bacth = 7\n").unwrap();
         let err = load::<Example>(Some(&p)).unwrap_err().to_string();
         assert!(err.contains("bacth") && err.contains("c.toml"), "{err}");
         assert_eq!(load::<Example>(None).unwrap(), Example::default());
+    }
+
+    #[test]
+    fn sections_are_read_and_misspelt_sections_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("run.toml");
+        std::fs::write(&p, "[learner]\nbatch = 3\n[actor]\nname = \"x\"\n").unwrap();
+        let l: Example = load_section(Some(&p), "learner").unwrap();
+        assert_eq!(l.batch, 3);
+        let r: Example = load_section(Some(&p), "replay").unwrap();
+        assert_eq!(r, Example::default());
+        std::fs::write(&p, "[lerner]\nbatch = 3\n").unwrap();
+        let err = load_section::<Example>(Some(&p), "learner")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("unknown section [lerner]"), "{err}");
+        std::fs::write(&p, "[learner]\nbatch = \"three\"\n").unwrap();
+        let err = load_section::<Example>(Some(&p), "learner")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("in [learner]") && err.contains("batch"),
+            "{err}"
+        );
     }
 }

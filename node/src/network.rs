@@ -104,7 +104,9 @@ impl NetworkArgs {
                 None => "no endpoint".to_string(),
             }
         } else {
-            [self.connect.clone(), self.listen.clone()].concat().join(", ")
+            [self.connect.clone(), self.listen.clone()]
+                .concat()
+                .join(", ")
         };
         tracing::info!(mode, endpoints, "opening zenoh session");
         zenoh::open(config).wait().map_err(|e| NetworkError::Open {

@@ -1,5 +1,5 @@
-//! No wait is silent: a [`WaitLog`] says what a process waits for when the wait starts and again every
-//! `every` while it lasts.
+//! No wait is silent: a [`WaitLog`] says what a process waits for once the wait has lasted a second
+//! (short, routine waits such as a rate-limiter pause stay quiet) and again every `every` while it lasts.
 
 use std::time::{Duration, Instant};
 
@@ -20,9 +20,15 @@ impl WaitLog {
         }
     }
 
-    /// Logs "waiting for ..." if the last line is older than `every`; `detail` says why.
+    /// How long a wait lasts before its first line.
+    pub const GRACE: Duration = Duration::from_secs(1);
+
+    /// Logs "waiting for ..." if the wait has passed [`WaitLog::GRACE`] and the last line is older
+    /// than `every`; `detail` says why.
     pub fn tick(&mut self, detail: &str) {
-        if self.last.is_none_or(|t| t.elapsed() >= self.every) {
+        if self.started.elapsed() >= Self::GRACE
+            && self.last.is_none_or(|t| t.elapsed() >= self.every)
+        {
             tracing::info!(
                 "waiting for {} ({:.0} s so far){}{}",
                 self.what,

@@ -210,11 +210,7 @@ impl WireMessage for SampleReply {
         check_len("observations", b.observations.len(), images)?;
         check_len("next_observations", b.next_observations.len(), images)?;
         let latents = n * b.latent_dim as usize;
-        check_len(
-            "observation_latents",
-            b.observation_latents.len(),
-            latents,
-        )?;
+        check_len("observation_latents", b.observation_latents.len(), latents)?;
         check_len(
             "next_observation_latents",
             b.next_observation_latents.len(),

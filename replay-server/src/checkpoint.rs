@@ -78,10 +78,16 @@ impl Header {
             out.push(format!("capacity {} vs {}", self.capacity, config.capacity));
         }
         if self.relabel != config.relabel {
-            out.push(format!("relabel {:?} vs {:?}", self.relabel, config.relabel));
+            out.push(format!(
+                "relabel {:?} vs {:?}",
+                self.relabel, config.relabel
+            ));
         }
         if self.limiter != config.limiter {
-            out.push(format!("limiter {:?} vs {:?}", self.limiter, config.limiter));
+            out.push(format!(
+                "limiter {:?} vs {:?}",
+                self.limiter, config.limiter
+            ));
         }
         out
     }
@@ -114,9 +120,7 @@ pub fn write(dir: &Path, header: &Header, episodes: &[Vec<u8>]) -> Result<u64, C
         put(&mut w, &(e.len() as u64).to_le_bytes())?;
         put(&mut w, e)?;
     }
-    let file = w
-        .into_inner()
-        .map_err(|e| io(&partial)(e.into_error()))?;
+    let file = w.into_inner().map_err(|e| io(&partial)(e.into_error()))?;
     file.sync_all().map_err(io(&partial))?;
     fs::rename(&partial, &path).map_err(io(&path))?;
     Ok(bytes)

@@ -49,7 +49,9 @@ impl RateLimiter {
             return refuse("max_batch is 0".into());
         }
         if c.min_size == 0 {
-            return refuse("min_size is 0; at least one transition must be stored to sample".into());
+            return refuse(
+                "min_size is 0; at least one transition must be stored to sample".into(),
+            );
         }
         if c.min_size > capacity {
             return refuse(format!(
@@ -197,8 +199,14 @@ mod tests {
             sampled += 16;
         }
         let owed = (stored - 100) as f64 * 4.0;
-        assert!((sampled as f64 - owed).abs() <= 60.0 * 4.0 + 16.0, "{sampled} vs {owed}");
-        assert!(l.may_sample(stored, 16).unwrap_err().contains("actors are behind"));
+        assert!(
+            (sampled as f64 - owed).abs() <= 60.0 * 4.0 + 16.0,
+            "{sampled} vs {owed}"
+        );
+        assert!(l
+            .may_sample(stored, 16)
+            .unwrap_err()
+            .contains("actors are behind"));
         assert!(l.may_insert(50).is_ok());
     }
 

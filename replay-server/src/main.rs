@@ -24,7 +24,8 @@ struct Args {
     /// Task the episodes come from (decides the relabelling fractions and the episode length).
     #[arg(long = "env", default_value = "push1")]
     task: String,
-    /// TOML file with a [ReplayConfig]; missing keys keep their defaults (see --print-config).
+    /// Run configuration (TOML); this server reads its [replay] section, and missing keys keep their
+    /// defaults (see --print-config).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Directory for the checkpoint (`replay.ckpt`); restored from on start when present.
@@ -53,7 +54,8 @@ fn main() -> ExitCode {
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
-    let config: ReplayConfig = wsc_node::config_file::load(args.config.as_deref())?;
+    let config: ReplayConfig =
+        wsc_node::config_file::load_section(args.config.as_deref(), "replay")?;
     if args.print_config {
         print!("{}", wsc_node::config_file::to_toml(&config));
         return Ok(());

@@ -33,7 +33,9 @@ pub struct Relabeller {
 impl Relabeller {
     pub fn new(config: &RelabelConfig, task: &Task) -> Result<Self, String> {
         let rollout = config.rollout_goal_fraction;
-        let prior = config.prior_goal_fraction.unwrap_or_else(|| task.goal_fraction());
+        let prior = config
+            .prior_goal_fraction
+            .unwrap_or_else(|| task.goal_fraction());
         for (what, v) in [
             ("rollout_goal_fraction", rollout),
             ("prior_goal_fraction", prior),
@@ -127,7 +129,8 @@ impl Relabeller {
                 .sum::<f32>()
                 .sqrt();
             out.rewards.push(-distance);
-            out.actions.extend_from_slice(&e.actions[t * a..(t + 1) * a]);
+            out.actions
+                .extend_from_slice(&e.actions[t * a..(t + 1) * a]);
             out.observation_latents
                 .extend_from_slice(&e.observation_latents[t * l..(t + 1) * l]);
             out.next_observation_latents
@@ -213,6 +216,8 @@ mod tests {
             rollout_goal_fraction: 0.7,
             prior_goal_fraction: Some(0.5),
         };
-        assert!(Relabeller::new(&bad, push3).unwrap_err().contains("add up to"));
+        assert!(Relabeller::new(&bad, push3)
+            .unwrap_err()
+            .contains("add up to"));
     }
 }

@@ -31,9 +31,13 @@ use crate::store::EpisodeStore;
 /// What happened to an offered episode.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Insert {
-    Stored { evicted: u64 },
+    Stored {
+        evicted: u64,
+    },
     /// Its policy was more than `max_policy_lag` updates behind the learner.
-    Stale { lag: u64 },
+    Stale {
+        lag: u64,
+    },
     Refused(String),
 }
 
@@ -185,7 +189,8 @@ impl Replay {
         };
         let mut store = EpisodeStore::new(self.config.capacity);
         for e in episodes {
-            self.actor_versions.insert(e.actor.id.clone(), e.policy_version);
+            self.actor_versions
+                .insert(e.actor.id.clone(), e.policy_version);
             store
                 .insert(e)
                 .map_err(|reason| checkpoint::CheckpointError::Corrupt {
@@ -355,7 +360,10 @@ pub fn serve(
                 let Ok(Some(query)) = samples.recv_timeout(POLL) else {
                     continue;
                 };
-                let reply = match query.payload().map(|p| SampleRequest::decode(&p.to_bytes())) {
+                let reply = match query
+                    .payload()
+                    .map(|p| SampleRequest::decode(&p.to_bytes()))
+                {
                     Some(Ok(request)) => lock(&replay).sample(&request),
                     Some(Err(e)) => {
                         lock(&replay).count_bad_message();
@@ -380,7 +388,10 @@ pub fn serve(
                     continue;
                 };
                 let answer = lock(&replay).admission();
-                if let Err(e) = query.reply(query.key_expr().clone(), answer.encode()).wait() {
+                if let Err(e) = query
+                    .reply(query.key_expr().clone(), answer.encode())
+                    .wait()
+                {
                     tracing::warn!("could not answer an admission request: {e}");
                 }
             }
@@ -481,7 +492,10 @@ mod tests {
         other.limiter.samples_per_insert = 4.0;
         let mut c = Replay::new(task, other).unwrap();
         let err = c.restore(dir.path()).unwrap_err().to_string();
-        assert!(err.contains("different configuration") && err.contains("samples_per_insert"), "{err}");
+        assert!(
+            err.contains("different configuration") && err.contains("samples_per_insert"),
+            "{err}"
+        );
         let door = Task::by_name("door").unwrap();
         let mut d = Replay::new(door, small()).unwrap();
         let err = d.restore(dir.path()).unwrap_err().to_string();

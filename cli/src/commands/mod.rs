@@ -5,6 +5,8 @@ pub mod dataset;
 pub mod disentangle;
 pub mod encode;
 pub mod envs;
+pub mod eval;
+pub mod router;
 pub mod vae;
 
 /// Sets torch's intra-op threads to `threads`, or to every core when not given, and returns the count.

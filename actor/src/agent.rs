@@ -1,0 +1,177 @@
+//! Frames in, policy inputs and achieved goals out.
+//!
+//! The goal space is the disentangled encoder's mean on the indices I, normalised by the z range of the
+//! training images: `(e_i(s) - z_min_i) / (z_max_i - z_min_i)`, so p(Z_I) is Uniform[0, 1]^|I|. The
+//! policy sees `[VAE mean of the frame, goal]`.
+
+use std::path::Path;
+
+use tch::{nn, Device, Kind, Tensor};
+use wsc_envs::Task;
+use wsc_models::rank_pairing::{self, images_to_tensor, Encoder};
+use wsc_models::sac::{Policy, SacConfig};
+use wsc_models::vae::{self, Vae};
+use wsc_models::weights;
+use wsc_proto::messages::Weights;
+
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error("disentangled encoder in {dir}: {source}")]
+    Encoder {
+        dir: String,
+        #[source]
+        source: wsc_models::disentangle::DisentangleError,
+    },
+    #[error("observation VAE in {dir}: {source}")]
+    Vae {
+        dir: String,
+        #[source]
+        source: wsc_models::vae::VaeError,
+    },
+    #[error("{0}")]
+    Mismatch(String),
+    #[error("policy weights: {0}")]
+    Weights(#[from] weights::WeightsError),
+}
+
+pub struct Agent {
+    _encoder_vs: nn::VarStore,
+    encoder: Encoder,
+    interest: Vec<usize>,
+    z_min: Vec<f32>,
+    z_span: Vec<f32>,
+    _vae_vs: nn::VarStore,
+    vae: Vae,
+    latent_dim: usize,
+    policy_vs: nn::VarStore,
+    policy: Policy,
+    policy_version: Option<u64>,
+}
+
+impl Agent {
+    /// Loads the phase-1 outputs and builds an (untrained) policy of the shape `sac` describes.
+    pub fn load(
+        task: &Task,
+        disentangle_dir: &Path,
+        vae_dir: &Path,
+        sac: &SacConfig,
+    ) -> Result<Self, AgentError> {
+        let enc_err = |source| AgentError::Encoder {
+            dir: disentangle_dir.display().to_string(),
+            source,
+        };
+        let (info, encoder_vs, encoder) =
+            wsc_models::disentangle::load_encoder(disentangle_dir).map_err(enc_err)?;
+        let ranges = wsc_models::disentangle::load_z_range(disentangle_dir).map_err(enc_err)?;
+        let interest = info.interest.clone();
+        if interest != task.interest() {
+            return Err(AgentError::Mismatch(format!(
+                "the encoder in {} was trained with I = {:?}, task {} has I = {:?}",
+                disentangle_dir.display(),
+                interest,
+                task.name,
+                task.interest()
+            )));
+        }
+        let mut z_min = Vec::new();
+        let mut z_span = Vec::new();
+        for &i in &interest {
+            let r = ranges.iter().find(|r| r.index == i).ok_or_else(|| {
+                AgentError::Mismatch(format!("z_range.json has no dimension {i}"))
+            })?;
+            z_min.push(r.min);
+            // A degenerate range would divide by zero; such a dimension carries no goal information.
+            z_span.push((r.max - r.min).max(1e-6));
+        }
+        let (vae_info, vae_vs, vae) = vae::load(vae_dir).map_err(|source| AgentError::Vae {
+            dir: vae_dir.display().to_string(),
+            source,
+        })?;
+        let latent_dim = vae_info.latents;
+        let policy_vs = nn::VarStore::new(Device::Cpu);
+        let policy = Policy::new(
+            &policy_vs.root(),
+            (latent_dim + interest.len()) as i64,
+            task.action_dim() as i64,
+            sac,
+        );
+        Ok(Self {
+            _encoder_vs: encoder_vs,
+            encoder,
+            interest,
+            z_min,
+            z_span,
+            _vae_vs: vae_vs,
+            vae,
+            latent_dim,
+            policy_vs,
+            policy,
+            policy_version: None,
+        })
+    }
+
+    pub fn goal_dim(&self) -> usize {
+        self.interest.len()
+    }
+
+    pub fn latent_dim(&self) -> usize {
+        self.latent_dim
+    }
+
+    /// The VAE mean and the normalised achieved goal of each of `images` (N x 48 x 48 x 3).
+    pub fn observe_many(&self, images: &[u8]) -> (Vec<f32>, Vec<f32>) {
+        let x = images_to_tensor(images, Device::Cpu);
+        let latents = vae::encode_means(&self.vae, &x);
+        let z = rank_pairing::encode_means(&self.encoder, &x);
+        let index =
+            Tensor::from_slice(&self.interest.iter().map(|&i| i as i64).collect::<Vec<_>>());
+        let z_i = z.index_select(1, &index);
+        let min = Tensor::from_slice(&self.z_min).unsqueeze(0);
+        let span = Tensor::from_slice(&self.z_span).unsqueeze(0);
+        let achieved = (z_i - min) / span;
+        (to_vec(&latents), to_vec(&achieved))
+    }
+
+    /// [`Agent::observe_many`] for one frame.
+    pub fn observe(&self, image: &[u8]) -> (Vec<f32>, Vec<f32>) {
+        self.observe_many(image)
+    }
+
+    /// The policy's action for one observation latent and goal.
+    pub fn act(&self, latent: &[f32], goal: &[f32], deterministic: bool) -> Vec<f32> {
+        let input =
+            Tensor::cat(&[Tensor::from_slice(latent), Tensor::from_slice(goal)], 0).unsqueeze(0);
+        to_vec(&self.policy.act(&input, deterministic))
+    }
+
+    pub fn policy_version(&self) -> Option<u64> {
+        self.policy_version
+    }
+
+    /// Installs broadcast policy weights (all tensors or none).
+    pub fn load_policy(&mut self, w: &Weights) -> Result<(), AgentError> {
+        if w.network != Policy::NETWORK {
+            return Err(AgentError::Mismatch(format!(
+                "weights for network {:?}, expected {:?}",
+                w.network,
+                Policy::NETWORK
+            )));
+        }
+        weights::load_wire(&self.policy_vs, w)?;
+        self.policy_version = Some(w.version);
+        Ok(())
+    }
+
+    /// Loads the policy from a learner checkpoint's `policy.safetensors` (for evaluation).
+    pub fn load_policy_file(&mut self, path: &Path, version: u64) -> Result<(), AgentError> {
+        self.policy_vs
+            .load(path)
+            .map_err(|e| AgentError::Weights(weights::WeightsError::Torch(e)))?;
+        self.policy_version = Some(version);
+        Ok(())
+    }
+}
+
+fn to_vec(t: &Tensor) -> Vec<f32> {
+    Vec::<f32>::try_from(&t.to_kind(Kind::Float).flatten(0, -1)).unwrap_or_default()
+}

@@ -1,0 +1,261 @@
+//! `wsc eval --run DIR`: the deterministic policy of a run on held-out goal images, scored by the true
+//! goal distance in raw units (final step and episode mean), next to two references measured the same
+//! way: the distance before any action and an untrained policy. Writes `eval.json` and `curve.png`
+//! (evaluation goal distance against env steps from the learner's `metrics.jsonl`).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use serde::{Deserialize, Serialize};
+use wsc_actor::agent::Agent;
+use wsc_actor::rollout::{episode_seed, run_episode, Goal};
+use wsc_envs::{Env, Task};
+use wsc_models::sac::SacConfig;
+
+use crate::plot::{line_chart, Series};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Run directory written by `deploy/compose up` (holds run.json).
+    #[arg(long)]
+    run: PathBuf,
+    /// Number of evaluation goals (the first N images of the eval set).
+    #[arg(long, default_value_t = 512)]
+    goals: usize,
+    /// Also evaluate an untrained policy of the same shape as a reference.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    untrained_reference: bool,
+    #[arg(long)]
+    threads: Option<i32>,
+}
+
+/// `run.json`: where a run's parts live (written by `deploy/compose`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunInfo {
+    pub task: String,
+    pub disentangle: PathBuf,
+    pub vae: PathBuf,
+    pub goals: PathBuf,
+    pub config: Option<PathBuf>,
+    pub learner: PathBuf,
+}
+
+impl RunInfo {
+    pub fn load(dir: &Path) -> anyhow::Result<Self> {
+        let path = dir.join("run.json");
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {} (is this a run directory?)", path.display()))?;
+        let mut info: RunInfo =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        // Relative paths are relative to the run directory.
+        for p in [
+            &mut info.disentangle,
+            &mut info.vae,
+            &mut info.goals,
+            &mut info.learner,
+        ] {
+            if p.is_relative() {
+                *p = dir.join(&*p);
+            }
+        }
+        if let Some(c) = info.config.as_mut().filter(|c| c.is_relative()) {
+            *c = dir.join(&*c);
+        }
+        Ok(info)
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+struct Scores {
+    final_distance_mean: f64,
+    final_distance_std: f64,
+    episode_mean_distance: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    task: String,
+    goals: usize,
+    policy_updates: u64,
+    env_steps: u64,
+    /// Distance units: metres for Push/Pickup, radians for Door.
+    trained: Scores,
+    untrained: Option<Scores>,
+    initial_distance_mean: f64,
+}
+
+fn evaluate(
+    env: &mut Env,
+    agent: &Agent,
+    images: &[u8],
+    factors: &[f32],
+    k: usize,
+    n: usize,
+) -> anyhow::Result<(Scores, f64)> {
+    let bytes = wsc_proto::messages::IMAGE_BYTES;
+    let (mut finals, mut means, mut initial) = (Vec::new(), Vec::new(), 0.0);
+    for i in 0..n {
+        let (_, latent) = agent.observe(&images[i * bytes..(i + 1) * bytes]);
+        let goal = Goal {
+            latent,
+            factors: Some(factors[i * k..(i + 1) * k].to_vec()),
+        };
+        let seed = episode_seed(0, "eval", 0, i as u64);
+        let r = run_episode(env, agent, seed, goal, true, || true)?
+            .expect("evaluation episodes are never abandoned");
+        let f0 = &r.factors[..k];
+        initial += f64::from(wsc_envs::env::goal_distance(
+            env.task(),
+            f0,
+            r.goal.factors.as_deref().unwrap_or(f0),
+        ));
+        finals.push(f64::from(r.final_goal_distance.unwrap_or(f32::NAN)));
+        means.push(f64::from(r.mean_goal_distance.unwrap_or(f32::NAN)));
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let m = mean(&finals);
+    let std = (finals.iter().map(|x| (x - m).powi(2)).sum::<f64>() / finals.len() as f64).sqrt();
+    Ok((
+        Scores {
+            final_distance_mean: m,
+            final_distance_std: std,
+            episode_mean_distance: mean(&means),
+        },
+        initial / n as f64,
+    ))
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    super::set_torch_threads(args.threads);
+    let info = RunInfo::load(&args.run)?;
+    let task = Task::by_name(&info.task)?;
+    let sac: SacConfig = wsc_node::config_file::load_section(info.config.as_deref(), "sac")?;
+    let checkpoint = info.learner.join("checkpoint");
+    let state_path = checkpoint.join("state.json");
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&state_path).with_context(|| {
+            format!("reading {} (has the learner run?)", state_path.display())
+        })?)?;
+    let updates = state["updates"].as_u64().unwrap_or(0);
+    let env_steps = state["env_steps"].as_u64().unwrap_or(0);
+    let goals = wsc_envs::dataset::load(&info.goals)?;
+    let k = goals.factor_names.len();
+    let available = goals.factors.len() / k.max(1);
+    if args.goals == 0 || args.goals > available {
+        bail!(
+            "--goals {} but {} holds {available} goal images",
+            args.goals,
+            info.goals.display()
+        );
+    }
+    let mut env = Env::new(task)?;
+    let mut agent = Agent::load(task, &info.disentangle, &info.vae, &sac)?;
+    let untrained = if args.untrained_reference {
+        tracing::info!("evaluating an untrained policy on {} goals", args.goals);
+        let (s, _) = evaluate(
+            &mut env,
+            &agent,
+            &goals.images,
+            &goals.factors,
+            k,
+            args.goals,
+        )?;
+        Some(s)
+    } else {
+        None
+    };
+    agent.load_policy_file(&checkpoint.join("policy.safetensors"), updates)?;
+    tracing::info!(
+        updates,
+        "evaluating the trained policy on {} goals",
+        args.goals
+    );
+    let (trained, initial) = evaluate(
+        &mut env,
+        &agent,
+        &goals.images,
+        &goals.factors,
+        k,
+        args.goals,
+    )?;
+    let report = Report {
+        task: task.name.to_string(),
+        goals: args.goals,
+        policy_updates: updates,
+        env_steps,
+        trained,
+        untrained,
+        initial_distance_mean: initial,
+    };
+    let path = args.run.join("eval.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")?;
+    println!(
+        "{}: final goal distance {:.4} +- {:.4} (episode mean {:.4}) over {} goals after {} updates / \
+         {} env steps; before acting {:.4}{}",
+        task.name,
+        trained.final_distance_mean,
+        trained.final_distance_std,
+        trained.episode_mean_distance,
+        args.goals,
+        updates,
+        env_steps,
+        initial,
+        untrained.map_or(String::new(), |u| format!(
+            "; untrained policy {:.4}",
+            u.final_distance_mean
+        ))
+    );
+    write_curve(
+        &info.learner.join("metrics.jsonl"),
+        &args.run.join("curve.png"),
+    )?;
+    println!(
+        "wrote {} and {}",
+        path.display(),
+        args.run.join("curve.png").display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Goal distance against env steps from the learner's metrics.
+fn write_curve(metrics: &Path, out: &Path) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(metrics)
+        .with_context(|| format!("reading {}", metrics.display()))?;
+    let mut finals = Vec::new();
+    let mut means = Vec::new();
+    for line in text.lines().filter(|l| !l.trim().is_empty()) {
+        let v: serde_json::Value = serde_json::from_str(line)?;
+        let x = v["env_steps"].as_f64().unwrap_or(0.0);
+        if let Some(y) = v["eval_final_distance"].as_f64() {
+            finals.push((x, y));
+        }
+        if let Some(y) = v["eval_mean_distance"].as_f64() {
+            means.push((x, y));
+        }
+    }
+    let top = finals
+        .iter()
+        .chain(&means)
+        .map(|p| p.1)
+        .fold(0.0f64, f64::max)
+        .max(1e-3)
+        * 1.1;
+    let series = [
+        Series {
+            name: "final".into(),
+            points: finals,
+        },
+        Series {
+            name: "episode mean".into(),
+            points: means,
+        },
+    ];
+    line_chart(
+        "eval goal distance vs env steps",
+        &series,
+        (0.0, top),
+        std::io::BufWriter::new(std::fs::File::create(out)?),
+    )?;
+    Ok(())
+}

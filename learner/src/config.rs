@@ -1,0 +1,61 @@
+//! The learner's configuration (`[learner]` section of the run configuration file).
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LearnerConfig {
+    /// Transitions per update (the paper: 1024).
+    pub batch_size: u32,
+    /// Publish the policy every this many updates.
+    pub publish_every: u64,
+    /// Batches fetched ahead of the update that needs them.
+    pub prefetch: usize,
+    /// Seconds before a sample request without an answer is retried.
+    pub request_timeout_s: f64,
+    pub checkpoint_every_s: f64,
+    /// Seconds between `metrics.jsonl` lines.
+    pub log_every_s: f64,
+    pub stats_every_s: f64,
+    pub wait_log_every_s: f64,
+    /// Torch's intra-op threads for the updates; 0 keeps libtorch's default (all cores).
+    pub torch_threads: i32,
+    /// Seed of the network initialisation and of the updates' noise.
+    pub seed: i64,
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        Self {
+            batch_size: 1024,
+            publish_every: 100,
+            prefetch: 2,
+            request_timeout_s: 10.0,
+            checkpoint_every_s: 120.0,
+            log_every_s: 10.0,
+            stats_every_s: 2.0,
+            wait_log_every_s: 10.0,
+            torch_threads: 0,
+            seed: 0,
+        }
+    }
+}
+
+impl LearnerConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        if self.batch_size == 0 || self.batch_size > wsc_proto::messages::SampleRequest::MAX_BATCH {
+            return Err(format!(
+                "learner.batch_size {} outside 1..={}",
+                self.batch_size,
+                wsc_proto::messages::SampleRequest::MAX_BATCH
+            ));
+        }
+        if self.publish_every == 0 {
+            return Err("learner.publish_every must be at least 1".into());
+        }
+        if self.prefetch == 0 {
+            return Err("learner.prefetch must be at least 1".into());
+        }
+        Ok(())
+    }
+}

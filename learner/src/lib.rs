@@ -1,0 +1,13 @@
+//! `wsc-learner`: the SAC learner of the distributed WSC loop.
+//!
+//! * [`config`]: the typed `[learner]` configuration (SAC itself is `[sac]`, shared with the actors).
+//! * [`prefetch`]: a thread that keeps batches coming from the replay server while updates run.
+//! * [`batch`]: wire batches to tensors.
+//! * [`checkpoint`]: networks, optimisers, temperature and counters on disk, and resume.
+//! * [`progress`]: `metrics.jsonl`, aggregating the actors' evaluation episodes.
+
+pub mod batch;
+pub mod checkpoint;
+pub mod config;
+pub mod prefetch;
+pub mod progress;
