@@ -237,6 +237,9 @@ impl Replay {
                     .is_err(),
             )),
         );
+        if let Some(newest) = self.actor_versions.values().max() {
+            put("episode_policy_version_max", *newest as f64);
+        }
         let lags: Vec<u64> = self
             .actor_versions
             .values()

@@ -2,8 +2,21 @@
 //!
 //! Cargo only hands a package the paths of its *own* binaries, so these tests find the others next to
 //! the test executable (`target/<profile>/`). `deploy/test` builds every binary before testing.
+//!
+//! * [`Process`]: a spawned binary with its log file, SIGTERM/SIGKILL and bounded waits.
+//! * [`StatsWatch`]: a real zenoh client that collects every process's stats records.
+//! * [`free_port`] and [`wait_until`]: loopback ports and polling with a deadline and a reason.
 
-use std::path::PathBuf;
+use std::collections::HashMap;
+use std::fs;
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use wsc_proto::stats::StatsRecord;
+use zenoh::{Session, Wait};
 
 /// Path of a workspace binary in the same target profile as this test.
 pub fn workspace_binary(name: &str) -> PathBuf {
@@ -20,4 +33,169 @@ pub fn workspace_binary(name: &str) -> PathBuf {
         path.display()
     );
     path
+}
+
+/// A port the OS just handed out on 127.0.0.1 (zenoh's own tests do the same).
+pub fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("binding an ephemeral port")
+}
+
+/// Polls `check` until it returns `Some` or `timeout` passes; panics naming `what`.
+pub fn wait_until<T>(what: &str, timeout: Duration, mut check: impl FnMut() -> Option<T>) -> T {
+    let end = Instant::now() + timeout;
+    loop {
+        if let Some(v) = check() {
+            return v;
+        }
+        assert!(
+            Instant::now() < end,
+            "timed out after {timeout:?} waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// A running binary whose stdout and stderr go to `<log_dir>/<name>.log`.
+pub struct Process {
+    pub name: String,
+    pub log: PathBuf,
+    child: Child,
+}
+
+impl Process {
+    pub fn spawn(name: &str, binary: &str, args: &[String], log_dir: &Path) -> Self {
+        let log = log_dir.join(format!("{name}.log"));
+        let out = fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log)
+            .expect("log file");
+        let child = Command::new(workspace_binary(binary))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(out.try_clone().expect("log file"))
+            .stderr(out)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {binary}: {e}"));
+        Self {
+            name: name.to_string(),
+            log,
+            child,
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    pub fn log_text(&self) -> String {
+        fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    pub fn signal(&self, signal: &str) {
+        let status = Command::new("kill")
+            .args([format!("-{signal}"), self.pid().to_string()])
+            .status()
+            .expect("running kill");
+        assert!(status.success(), "kill -{signal} {} failed", self.name);
+    }
+
+    /// SIGTERM, then waits at most `timeout` for the exit status.
+    pub fn terminate(&mut self, timeout: Duration) -> ExitStatus {
+        self.signal("TERM");
+        self.wait(timeout)
+    }
+
+    pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
+        let end = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("waiting for a child") {
+                return status;
+            }
+            if Instant::now() >= end {
+                let _ = self.child.kill();
+                panic!(
+                    "{} did not exit within {timeout:?}; its log:\n{}",
+                    self.name,
+                    self.log_text()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    pub fn running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        // A failing test must not leave processes behind.
+        self.kill();
+    }
+}
+
+/// Latest stats record per `<role>/<id>` of one run, collected by a zenoh client.
+pub struct StatsWatch {
+    pub session: Session,
+    latest: Arc<Mutex<HashMap<String, StatsRecord>>>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+impl StatsWatch {
+    pub fn connect(endpoint: &str, run: &str) -> Self {
+        let session = wsc_node::network::NetworkArgs::client_of(endpoint)
+            .open("client")
+            .expect("test client session");
+        let latest = Arc::new(Mutex::new(HashMap::new()));
+        let sink = latest.clone();
+        let key = wsc_proto::topics::Topics::new(run).unwrap().all_stats();
+        let subscriber = session
+            .declare_subscriber(key)
+            .callback(move |sample| {
+                if let Ok(r) = StatsRecord::from_json(&sample.payload().to_bytes()) {
+                    sink.lock()
+                        .unwrap()
+                        .insert(format!("{}/{}", r.role, r.id), r);
+                }
+            })
+            .wait()
+            .expect("stats subscriber");
+        Self {
+            session,
+            latest,
+            _subscriber: subscriber,
+        }
+    }
+
+    /// The latest value `key` of process `who` ("replay/replay", "actor/actor-0", ...).
+    pub fn value(&self, who: &str, key: &str) -> Option<f64> {
+        self.latest
+            .lock()
+            .unwrap()
+            .get(who)
+            .and_then(|r| r.values.get(key).copied())
+    }
+
+    /// Waits until `who` reports `key >= at_least`; returns the value.
+    pub fn wait_for(&self, who: &str, key: &str, at_least: f64, timeout: Duration) -> f64 {
+        wait_until(
+            &format!("{who} to report {key} >= {at_least}"),
+            timeout,
+            || self.value(who, key).filter(|&v| v >= at_least),
+        )
+    }
+
+    pub fn forget(&self, who: &str) {
+        self.latest.lock().unwrap().remove(who);
+    }
 }

@@ -1,18 +1,101 @@
-//! Every binary of the architecture exists; the ones whose work is not built yet say so and fail,
-//! rather than pretending to run.
+//! Every binary of the architecture exists and documents its flags.
 
 use std::process::Command;
 
 use wsc_tests::workspace_binary;
 
 #[test]
-fn loop_binaries_refuse_plainly_until_they_are_built() {
-    for name in ["wsc-actor", "wsc-replay", "wsc-learner"] {
-        let out = Command::new(workspace_binary(name)).output().unwrap();
-        assert_eq!(out.status.code(), Some(2), "{name}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains("not implemented"), "{name}: {err}");
+fn service_binaries_document_their_flags() {
+    for (name, flags) in [
+        (
+            "wsc-actor",
+            &[
+                "--run",
+                "--id",
+                "--disentangle",
+                "--vae",
+                "--goals",
+                "--config",
+                "--connect",
+            ][..],
+        ),
+        (
+            "wsc-replay",
+            &[
+                "--run",
+                "--env",
+                "--config",
+                "--state-dir",
+                "--zenoh-config",
+            ][..],
+        ),
+        (
+            "wsc-learner",
+            &[
+                "--run", "--vae", "--out", "--budget", "--config", "--listen",
+            ][..],
+        ),
+    ] {
+        let out = Command::new(workspace_binary(name))
+            .arg("--help")
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{name}");
+        let text = String::from_utf8_lossy(&out.stdout);
+        for flag in flags {
+            assert!(text.contains(flag), "{name} --help lacks {flag}:\n{text}");
+        }
     }
+}
+
+#[test]
+fn configurations_print_with_their_defaults() {
+    let out = Command::new(workspace_binary("wsc-replay"))
+        .arg("--print-config")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("capacity = 100000") && text.contains("samples_per_insert"),
+        "{text}"
+    );
+    let out = Command::new(workspace_binary("wsc-learner"))
+        .args(["--vae", "unused", "--out", "unused", "--print-config"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("batch_size = 1024") && text.contains("tau = 0.001"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_limiter_that_could_deadlock_is_refused_at_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("run.toml");
+    std::fs::write(
+        &config,
+        "[replay.limiter]\nsamples_per_insert = 1.0\nmin_size = 100\ntolerance_steps = 60.0\nmax_batch = 1024\n",
+    )
+    .unwrap();
+    let out = Command::new(workspace_binary("wsc-replay"))
+        .args(["--config", config.to_str().unwrap(), "--state-dir"])
+        .arg(dir.path().join("state"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("could both wait for each other forever"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -23,7 +106,7 @@ fn wsc_answers_help() {
         .unwrap();
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    for command in ["envs", "dataset", "bench"] {
+    for command in ["envs", "dataset", "router", "eval", "bench"] {
         assert!(text.contains(command), "{text}");
     }
 }

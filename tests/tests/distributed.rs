@@ -1,0 +1,417 @@
+//! The distributed loop with the real binaries on a loopback zenoh network: a `wsc router`, the replay
+//! server, the learner and actors, observed through a zenoh client of the test's own.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use wsc_proto::codec::{MessageKind, HEADER_LEN, MAGIC};
+use wsc_proto::messages::{ActorId, Episode, SampleKind, SampleReply, SampleRequest, IMAGE_BYTES};
+use wsc_proto::{WireMessage, PROTOCOL_VERSION};
+use wsc_tests::{free_port, wait_until, workspace_binary, Process, StatsWatch};
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
+
+const CONFIG: &str = r#"
+[sac]
+hidden = [32, 32]
+
+[replay]
+capacity = 5000
+checkpoint_every_s = 1000.0
+stats_every_s = 0.5
+
+[replay.limiter]
+samples_per_insert = 4.0
+min_size = 100
+tolerance_steps = 200.0
+max_batch = 32
+
+[learner]
+batch_size = 32
+publish_every = 5
+log_every_s = 1.0
+stats_every_s = 0.5
+checkpoint_every_s = 1000.0
+wait_log_every_s = 2.0
+
+[actor]
+eval_every = 2
+stats_every_s = 0.5
+wait_log_every_s = 2.0
+"#;
+
+const STARTUP: Duration = Duration::from_secs(120);
+const EXIT: Duration = Duration::from_secs(20);
+
+fn wsc(args: &[&str]) {
+    let out = Command::new(workspace_binary("wsc"))
+        .args(args)
+        .output()
+        .expect("running wsc");
+    assert!(
+        out.status.success(),
+        "wsc {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Small but real phase-1 outputs: a dataset, a briefly trained encoder and VAE.
+struct Phase1 {
+    disentangle: PathBuf,
+    vae: PathBuf,
+    goals: PathBuf,
+}
+
+fn phase1(root: &Path) -> Phase1 {
+    let data = root.join("data");
+    let disentangle = root.join("disentangle");
+    let vae = root.join("vae");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    wsc(&[
+        "dataset",
+        "--env",
+        "push1",
+        "--images",
+        "32",
+        "--pairs",
+        "64",
+        "--out",
+        &s(&data),
+    ]);
+    wsc(&[
+        "disentangle",
+        "--data",
+        &s(&data),
+        "--out",
+        &s(&disentangle),
+        "--iters",
+        "2",
+        "--eval-every",
+        "2",
+    ]);
+    wsc(&[
+        "vae",
+        "--data",
+        &s(&data),
+        "--out",
+        &s(&vae),
+        "--epochs",
+        "1",
+        "--batches-per-epoch",
+        "2",
+        "--latents",
+        "16",
+    ]);
+    Phase1 {
+        disentangle,
+        vae,
+        goals: data.join("eval.npz"),
+    }
+}
+
+struct Run {
+    run: String,
+    endpoint: String,
+    root: PathBuf,
+    config: PathBuf,
+}
+
+impl Run {
+    fn new(root: &Path, run: &str) -> Self {
+        let config = root.join("run.toml");
+        std::fs::write(&config, CONFIG).unwrap();
+        std::fs::create_dir_all(root.join("logs")).unwrap();
+        Self {
+            run: run.to_string(),
+            endpoint: format!("tcp/127.0.0.1:{}", free_port()),
+            root: root.to_path_buf(),
+            config,
+        }
+    }
+
+    fn common(&self) -> Vec<String> {
+        vec![
+            "--run".into(),
+            self.run.clone(),
+            "--connect".into(),
+            self.endpoint.clone(),
+        ]
+    }
+
+    fn path(&self, p: &str) -> String {
+        self.root.join(p).to_str().unwrap().to_string()
+    }
+
+    fn spawn(&self, name: &str, binary: &str, extra: &[String]) -> Process {
+        Process::spawn(name, binary, extra, &self.root.join("logs"))
+    }
+
+    fn router(&self) -> Process {
+        let p = self.spawn(
+            "router",
+            "wsc",
+            &["router".into(), "--listen".into(), self.endpoint.clone()],
+        );
+        let port: u16 = self.endpoint.rsplit(':').next().unwrap().parse().unwrap();
+        wait_until("the router to listen", Duration::from_secs(20), || {
+            std::net::TcpStream::connect(("127.0.0.1", port)).ok()
+        });
+        p
+    }
+
+    fn replay(&self) -> Process {
+        let mut args = self.common();
+        args.extend([
+            "--config".into(),
+            self.config.to_str().unwrap().into(),
+            "--state-dir".into(),
+            self.path("replay"),
+        ]);
+        self.spawn("replay", "wsc-replay", &args)
+    }
+
+    fn learner(&self, p1: &Phase1) -> Process {
+        let mut args = self.common();
+        args.extend([
+            "--config".into(),
+            self.config.to_str().unwrap().into(),
+            "--vae".into(),
+            p1.vae.to_str().unwrap().into(),
+            "--out".into(),
+            self.path("learner"),
+        ]);
+        self.spawn("learner", "wsc-learner", &args)
+    }
+
+    fn actor(&self, id: &str, p1: &Phase1) -> Process {
+        let mut args = self.common();
+        args.extend([
+            "--id".into(),
+            id.into(),
+            "--config".into(),
+            self.config.to_str().unwrap().into(),
+            "--disentangle".into(),
+            p1.disentangle.to_str().unwrap().into(),
+            "--vae".into(),
+            p1.vae.to_str().unwrap().into(),
+            "--goals".into(),
+            p1.goals.to_str().unwrap().into(),
+            "--state-dir".into(),
+            self.path("actors"),
+        ]);
+        self.spawn(id, "wsc-actor", &args)
+    }
+}
+
+/// The number in `text` right after the last occurrence of `key` (e.g. "inserted=").
+fn number_after(text: &str, key: &str) -> Option<u64> {
+    let rest = &text[text.rfind(key)? + key.len()..];
+    rest.split(|c: char| !c.is_ascii_digit())
+        .next()?
+        .parse()
+        .ok()
+}
+
+#[test]
+fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let p1 = phase1(&dir.path().join("phase1"));
+    let r = Run::new(dir.path(), "itest");
+    let mut router = r.router();
+    let watch = StatsWatch::connect(&r.endpoint, &r.run);
+    let mut replay = r.replay();
+    let mut learner = r.learner(&p1);
+    let mut a0 = r.actor("actor-0", &p1);
+    let mut a1 = r.actor("actor-1", &p1);
+
+    // Actors publish, the replay relabels and serves, the learner updates and publishes, and the
+    // actors then act with a newer policy: the replay receives episodes stamped with it.
+    watch.wait_for("replay/replay", "inserted_transitions", 100.0, STARTUP);
+    watch.wait_for("learner/learner", "updates", 10.0, STARTUP);
+    let version = watch.wait_for("replay/replay", "episode_policy_version_max", 5.0, STARTUP);
+    assert!(watch.value("learner/learner", "policy_version").unwrap() >= version);
+    assert!(
+        watch
+            .value("replay/replay", "goal_future_fraction")
+            .unwrap()
+            > 0.0
+    );
+    watch.wait_for("actor/actor-0", "policy_version", 5.0, STARTUP);
+    // Evaluation episodes report a true goal distance.
+    watch.wait_for("actor/actor-0", "eval_episodes", 1.0, STARTUP);
+
+    // Kill one actor mid-episode and restart it: it comes back with a new epoch and training goes on.
+    a1.kill();
+    let updates = watch.value("learner/learner", "updates").unwrap();
+    watch.forget("actor/actor-1");
+    let mut a1 = r.actor("actor-1", &p1);
+    watch.wait_for("actor/actor-1", "epoch", 1.0, STARTUP);
+    watch.wait_for("actor/actor-1", "episodes", 1.0, STARTUP);
+    watch.wait_for("learner/learner", "updates", updates + 10.0, STARTUP);
+
+    // SIGTERM the replay: it checkpoints and exits; restarted, it has everything it had.
+    let status = replay.terminate(EXIT);
+    assert!(
+        status.success(),
+        "replay exited with {status}:\n{}",
+        replay.log_text()
+    );
+    let before = replay.log_text();
+    assert!(before.contains("final checkpoint"), "{before}");
+    let saved = number_after(&before, "transitions=").expect("checkpoint line");
+    assert!(Path::new(&r.path("replay/replay.ckpt")).exists());
+    watch.forget("replay/replay");
+    let mut replay = r.replay();
+    let restored = wait_until("the replay to restore", STARTUP, || {
+        number_after(&replay.log_text(), "inserted=")
+    });
+    assert_eq!(restored, saved, "the restarted replay lost transitions");
+    let stored = watch.wait_for(
+        "replay/replay",
+        "inserted_transitions",
+        saved as f64,
+        STARTUP,
+    );
+    assert!(stored >= saved as f64);
+    // The learner reconnects by itself and keeps training on the restored data.
+    let updates = watch.value("learner/learner", "updates").unwrap();
+    watch.wait_for("learner/learner", "updates", updates + 10.0, STARTUP);
+
+    // SIGTERM everything: each exits cleanly, in time, leaving its checkpoint.
+    for p in [&mut a0, &mut a1, &mut learner, &mut replay] {
+        let status = p.terminate(EXIT);
+        assert!(
+            status.success(),
+            "{} exited with {status}:\n{}",
+            p.name,
+            p.log_text()
+        );
+    }
+    assert!(Path::new(&r.path("learner/checkpoint/state.json")).exists());
+    assert!(Path::new(&r.path("learner/checkpoint/policy.safetensors")).exists());
+    assert!(Path::new(&r.path("learner/metrics.jsonl")).exists());
+    assert!(Path::new(&r.path("replay/replay.ckpt")).exists());
+    assert_eq!(
+        std::fs::read_to_string(r.path("actors/actor-1.epoch"))
+            .unwrap()
+            .trim(),
+        "1"
+    );
+    let state: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(r.path("learner/checkpoint/state.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(state["updates"].as_u64().unwrap() >= 30, "{state}");
+
+    // A restarted learner resumes from its checkpoint.
+    let mut learner = r.learner(&p1);
+    wait_until("the learner to resume", STARTUP, || {
+        learner.log_text().contains("resumed from").then_some(())
+    });
+    assert!(learner.terminate(EXIT).success());
+    assert!(router.terminate(EXIT).success());
+}
+
+fn episode(steps: u32) -> Episode {
+    let states = steps as usize + 1;
+    Episode {
+        actor: ActorId {
+            id: "handmade".into(),
+            epoch: 0,
+        },
+        episode_index: 0,
+        chunk: 0,
+        chunks: 1,
+        seed: 1,
+        task: "push1".into(),
+        policy_version: 0,
+        steps,
+        action_dim: 2,
+        goal_dim: 2,
+        factor_dim: 4,
+        latent_dim: 8,
+        frames: vec![128; states * IMAGE_BYTES],
+        actions: vec![0.1; steps as usize * 2],
+        goal: vec![0.5, 0.5],
+        achieved: vec![0.25; states * 2],
+        factors: vec![0.0; states * 4],
+        observation_latents: vec![0.0; states * 8],
+    }
+}
+
+#[test]
+fn bad_messages_are_counted_and_dropped_while_the_replay_serves() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = Run::new(dir.path(), "badinput");
+    let _router = r.router();
+    let watch = StatsWatch::connect(&r.endpoint, &r.run);
+    let mut replay = r.replay();
+    watch.wait_for("replay/replay", "stored_transitions", 0.0, STARTUP);
+    let session = &watch.session;
+    let publisher = session
+        .declare_publisher("wsc/badinput/episodes/evil")
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .unwrap();
+    // Garbage, an oversized frame (33 MiB body, over the 32 MiB episode limit) and an episode from
+    // another protocol version.
+    publisher.put(b"not a wsc message".to_vec()).wait().unwrap();
+    let mut oversized = MAGIC.to_vec();
+    oversized.extend(PROTOCOL_VERSION.to_le_bytes());
+    oversized.push(MessageKind::Episode as u8);
+    oversized.resize(HEADER_LEN + 33 * 1024 * 1024, 0);
+    publisher.put(oversized).wait().unwrap();
+    let mut old = episode(50).encode();
+    old[4..6].copy_from_slice(&(PROTOCOL_VERSION - 1).to_le_bytes());
+    publisher.put(old).wait().unwrap();
+    // Then two good episodes (100 transitions, the limiter's min_size).
+    publisher.put(episode(50).encode()).wait().unwrap();
+    publisher.put(episode(50).encode()).wait().unwrap();
+    watch.wait_for("replay/replay", "inserted_transitions", 100.0, STARTUP);
+    watch.wait_for("replay/replay", "bad_messages", 3.0, STARTUP);
+    assert!(replay.running());
+    let log = replay.log_text();
+    let version_line = format!(
+        "protocol version {} received, {PROTOCOL_VERSION} expected",
+        PROTOCOL_VERSION - 1
+    );
+    assert!(log.contains(&version_line), "{log}");
+    assert!(log.contains("exceeds the limit"), "{log}");
+    assert!(log.contains("not a wsc message"), "{log}");
+
+    // The server still serves: a current-version request gets a relabelled batch; an old-version
+    // request is refused with both versions named.
+    let ask = |bytes: Vec<u8>| -> SampleReply {
+        let replies = session
+            .get("wsc/badinput/sample")
+            .payload(bytes)
+            .timeout(Duration::from_secs(10))
+            .wait()
+            .unwrap();
+        let reply = replies.recv().expect("the replay answers");
+        SampleReply::decode(&reply.result().unwrap().payload().to_bytes()).unwrap()
+    };
+    let request = SampleRequest {
+        batch_size: 16,
+        kind: SampleKind::Wsc,
+        with_images: true,
+        learner_version: 0,
+    };
+    match ask(request.encode()) {
+        SampleReply::Batch(b) => {
+            assert_eq!(b.batch_size, 16);
+            assert_eq!(b.observations.len(), 16 * IMAGE_BYTES);
+            assert_eq!(b.inserted_transitions, 100);
+        }
+        other => panic!("expected a batch, got {other:?}"),
+    }
+    let mut old_request = request.encode();
+    old_request[4..6].copy_from_slice(&(PROTOCOL_VERSION - 1).to_le_bytes());
+    match ask(old_request) {
+        SampleReply::Refused { reason } => assert!(reason.contains(&version_line), "{reason}"),
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+    watch.wait_for("replay/replay", "bad_messages", 4.0, STARTUP);
+    assert!(replay.terminate(EXIT).success(), "{}", replay.log_text());
+}
