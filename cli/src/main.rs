@@ -6,6 +6,7 @@
 //! wsc disentangle --data data/push3 --out models/push3 --iters 100000
 //! wsc encode --model models/push3 --data data/push3/eval.npz --out eval_latents.npy
 //! wsc router --listen tcp/127.0.0.1:7447
+//! wsc monitor --run quick-1 --once
 //! wsc eval --run runs/push1 --goals 100
 //! wsc bench env --env push1 --steps 2000
 //! ```
@@ -40,6 +41,8 @@ enum Command {
     Vae(commands::vae::Args),
     /// Encode a dataset's images with a trained encoder (mean latents, float32 .npy).
     Encode(commands::encode::Args),
+    /// Live table of every process of a run: rates, versions, lag, limiter, losses, goal distance.
+    Monitor(commands::monitor::Args),
     /// Run the zenoh router that a run's processes connect to.
     Router(commands::router::Args),
     /// Evaluate a run's policy on held-out goal images (true goal distance) and plot its curve.
@@ -75,6 +78,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Disentangle(args) => commands::disentangle::run(args),
         Command::Vae(args) => commands::vae::run(args),
         Command::Encode(args) => commands::encode::run(args),
+        Command::Monitor(args) => commands::monitor::run(args),
         Command::Router(args) => commands::router::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::Bench(bench) => commands::bench::run(bench),

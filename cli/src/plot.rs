@@ -55,6 +55,13 @@ pub fn line_chart(
             canvas[o..o + 3].copy_from_slice(&c);
         }
     };
+    // Enough decimals that the six grid labels are exact (0.40 for a range of 2, 0.024 for 0.12).
+    let step = (y_limits.1 - y_limits.0) / 5.0;
+    let digits = if step > 0.0 {
+        (-step.log10()).ceil().clamp(0.0, 5.0) as usize + 1
+    } else {
+        1
+    };
     // Axes and horizontal grid at every 0.2 of the range.
     for i in 0..=5 {
         let y = y_limits.0 + (y_limits.1 - y_limits.0) * i as f64 / 5.0;
@@ -92,7 +99,7 @@ pub fn line_chart(
         text(
             2,
             (py as usize).saturating_sub(5),
-            &format!("{y:.1}"),
+            &format!("{y:.digits$}"),
             [0, 0, 0],
         );
     }

@@ -202,6 +202,7 @@ fn serve(
     let started = Instant::now();
     let mut last_line = (Instant::now(), sac.updates());
     let mut last_checkpoint = Instant::now();
+    let mut rate_mark = (Instant::now(), sac.updates());
     let mut last_stats: Option<wsc_models::sac::UpdateStats> = None;
     let mut idle = WaitLog::new(
         "the first batch",
@@ -287,7 +288,14 @@ fn serve(
             let bad = prefetcher
                 .bad_replies
                 .load(std::sync::atomic::Ordering::Relaxed);
-            stats.publish(values(sac, state, &progress, last_stats, bad));
+            let mut v = values(sac, state, &progress, last_stats, bad);
+            let dt = rate_mark.0.elapsed().as_secs_f64().max(1e-3);
+            v.insert(
+                "updates_per_s".into(),
+                (sac.updates() - rate_mark.1) as f64 / dt,
+            );
+            rate_mark = (Instant::now(), sac.updates());
+            stats.publish(v);
         }
         if last_checkpoint.elapsed() >= checkpoint_every {
             save(args, sac, state, &progress)?;

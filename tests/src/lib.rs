@@ -67,13 +67,32 @@ pub struct Process {
 
 impl Process {
     pub fn spawn(name: &str, binary: &str, args: &[String], log_dir: &Path) -> Self {
+        Self::spawn_in(None, name, binary, args, log_dir)
+    }
+
+    /// Like [`Process::spawn`], inside network namespace `namespace` (`ip netns exec`) when given.
+    pub fn spawn_in(
+        namespace: Option<&str>,
+        name: &str,
+        binary: &str,
+        args: &[String],
+        log_dir: &Path,
+    ) -> Self {
         let log = log_dir.join(format!("{name}.log"));
         let out = fs::OpenOptions::new()
             .create(true)
             .append(true)
             .open(&log)
             .expect("log file");
-        let child = Command::new(workspace_binary(binary))
+        let mut command = match namespace {
+            Some(ns) => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", ns]).arg(workspace_binary(binary));
+                c
+            }
+            None => Command::new(workspace_binary(binary)),
+        };
+        let child = command
             .args(args)
             .stdin(Stdio::null())
             .stdout(out.try_clone().expect("log file"))
@@ -141,6 +160,88 @@ impl Drop for Process {
     fn drop(&mut self) {
         // A failing test must not leave processes behind.
         self.kill();
+    }
+}
+
+/// Runs `wsc ARGS`, panicking with its stderr if it fails.
+pub fn wsc(args: &[&str]) {
+    let out = Command::new(workspace_binary("wsc"))
+        .args(args)
+        .output()
+        .expect("running wsc");
+    assert!(
+        out.status.success(),
+        "wsc {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Small but real phase-1 outputs: a push1 dataset, a briefly trained encoder and VAE.
+pub struct Phase1 {
+    pub disentangle: PathBuf,
+    pub vae: PathBuf,
+    pub goals: PathBuf,
+}
+
+impl Phase1 {
+    pub fn make(root: &Path) -> Self {
+        let data = root.join("data");
+        let disentangle = root.join("disentangle");
+        let vae = root.join("vae");
+        let s = |p: &Path| p.to_str().expect("UTF-8 temp path").to_string();
+        wsc(&[
+            "dataset",
+            "--env",
+            "push1",
+            "--images",
+            "32",
+            "--pairs",
+            "64",
+            "--out",
+            &s(&data),
+        ]);
+        wsc(&[
+            "disentangle",
+            "--data",
+            &s(&data),
+            "--out",
+            &s(&disentangle),
+            "--iters",
+            "2",
+            "--eval-every",
+            "2",
+        ]);
+        wsc(&[
+            "vae",
+            "--data",
+            &s(&data),
+            "--out",
+            &s(&vae),
+            "--epochs",
+            "1",
+            "--batches-per-epoch",
+            "2",
+            "--latents",
+            "16",
+        ]);
+        Self {
+            disentangle,
+            vae,
+            goals: data.join("eval.npz"),
+        }
+    }
+
+    /// The actor flags that point at these outputs.
+    pub fn actor_args(&self) -> Vec<String> {
+        let s = |p: &Path| p.to_str().expect("UTF-8 temp path").to_string();
+        vec![
+            "--disentangle".into(),
+            s(&self.disentangle),
+            "--vae".into(),
+            s(&self.vae),
+            "--goals".into(),
+            s(&self.goals),
+        ]
     }
 }
 

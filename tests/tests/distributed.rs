@@ -2,13 +2,12 @@
 //! server, the learner and actors, observed through a zenoh client of the test's own.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Duration;
 
 use wsc_proto::codec::{MessageKind, HEADER_LEN, MAGIC};
 use wsc_proto::messages::{ActorId, Episode, SampleKind, SampleReply, SampleRequest, IMAGE_BYTES};
 use wsc_proto::{WireMessage, PROTOCOL_VERSION};
-use wsc_tests::{free_port, wait_until, workspace_binary, Process, StatsWatch};
+use wsc_tests::{free_port, wait_until, Phase1, Process, StatsWatch};
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
 
@@ -43,72 +42,6 @@ wait_log_every_s = 2.0
 
 const STARTUP: Duration = Duration::from_secs(120);
 const EXIT: Duration = Duration::from_secs(20);
-
-fn wsc(args: &[&str]) {
-    let out = Command::new(workspace_binary("wsc"))
-        .args(args)
-        .output()
-        .expect("running wsc");
-    assert!(
-        out.status.success(),
-        "wsc {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-/// Small but real phase-1 outputs: a dataset, a briefly trained encoder and VAE.
-struct Phase1 {
-    disentangle: PathBuf,
-    vae: PathBuf,
-    goals: PathBuf,
-}
-
-fn phase1(root: &Path) -> Phase1 {
-    let data = root.join("data");
-    let disentangle = root.join("disentangle");
-    let vae = root.join("vae");
-    let s = |p: &Path| p.to_str().unwrap().to_string();
-    wsc(&[
-        "dataset",
-        "--env",
-        "push1",
-        "--images",
-        "32",
-        "--pairs",
-        "64",
-        "--out",
-        &s(&data),
-    ]);
-    wsc(&[
-        "disentangle",
-        "--data",
-        &s(&data),
-        "--out",
-        &s(&disentangle),
-        "--iters",
-        "2",
-        "--eval-every",
-        "2",
-    ]);
-    wsc(&[
-        "vae",
-        "--data",
-        &s(&data),
-        "--out",
-        &s(&vae),
-        "--epochs",
-        "1",
-        "--batches-per-epoch",
-        "2",
-        "--latents",
-        "16",
-    ]);
-    Phase1 {
-        disentangle,
-        vae,
-        goals: data.join("eval.npz"),
-    }
-}
 
 struct Run {
     run: String,
@@ -191,15 +124,10 @@ impl Run {
             id.into(),
             "--config".into(),
             self.config.to_str().unwrap().into(),
-            "--disentangle".into(),
-            p1.disentangle.to_str().unwrap().into(),
-            "--vae".into(),
-            p1.vae.to_str().unwrap().into(),
-            "--goals".into(),
-            p1.goals.to_str().unwrap().into(),
             "--state-dir".into(),
             self.path("actors"),
         ]);
+        args.extend(p1.actor_args());
         self.spawn(id, "wsc-actor", &args)
     }
 }
@@ -216,7 +144,7 @@ fn number_after(text: &str, key: &str) -> Option<u64> {
 #[test]
 fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     let dir = tempfile::tempdir().unwrap();
-    let p1 = phase1(&dir.path().join("phase1"));
+    let p1 = Phase1::make(&dir.path().join("phase1"));
     let r = Run::new(dir.path(), "itest");
     let mut router = r.router();
     let watch = StatsWatch::connect(&r.endpoint, &r.run);

@@ -19,6 +19,8 @@ pub enum Bench {
     Disentangle(DisentangleArgs),
     /// Milliseconds per beta-VAE training step (batch 128, 256 latents), against the same network in PyTorch.
     Vae(VaeArgs),
+    /// The replay server's insert and sample + relabel paths, in-process, at capacity.
+    Replay(super::bench_replay::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -237,6 +239,7 @@ pub fn run(bench: Bench) -> anyhow::Result<ExitCode> {
         Bench::Env(args) => env(args),
         Bench::Disentangle(args) => disentangle(args),
         Bench::Vae(args) => vae(args),
+        Bench::Replay(args) => super::bench_replay::run(args),
     }
 }
 

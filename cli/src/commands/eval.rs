@@ -218,44 +218,73 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Goal distance against env steps from the learner's metrics.
+/// Goal distance against env steps from the learner's metrics: consecutive lines are pooled until they
+/// hold at least `EVAL_POOL` evaluation episodes (a 10 s line has only a few), and the pool's mean is
+/// drawn at its last env-step count. `curve_latent.png` draws the exploration episodes' final distance
+/// in the normalised goal space, which every line carries.
 fn write_curve(metrics: &Path, out: &Path) -> anyhow::Result<()> {
+    const EVAL_POOL: f64 = 10.0;
     let text = std::fs::read_to_string(metrics)
         .with_context(|| format!("reading {}", metrics.display()))?;
-    let mut finals = Vec::new();
-    let mut means = Vec::new();
+    let (mut finals, mut means, mut latent) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut n, mut final_sum, mut mean_sum) = (0.0, 0.0, 0.0);
     for line in text.lines().filter(|l| !l.trim().is_empty()) {
-        let v: serde_json::Value = serde_json::from_str(line)?;
+        let v: serde_json::Value = serde_json::from_str(line)
+            .with_context(|| format!("a line of {} is not JSON", metrics.display()))?;
         let x = v["env_steps"].as_f64().unwrap_or(0.0);
-        if let Some(y) = v["eval_final_distance"].as_f64() {
-            finals.push((x, y));
+        if let Some(d) = v["latent_distance_final"].as_f64() {
+            latent.push((x, d));
         }
-        if let Some(y) = v["eval_mean_distance"].as_f64() {
-            means.push((x, y));
+        let episodes = v["eval_episodes"].as_f64().unwrap_or(0.0);
+        if let (Some(f), Some(m)) = (
+            v["eval_final_distance"].as_f64(),
+            v["eval_mean_distance"].as_f64(),
+        ) {
+            n += episodes;
+            final_sum += f * episodes;
+            mean_sum += m * episodes;
+        }
+        if n >= EVAL_POOL {
+            finals.push((x, final_sum / n));
+            means.push((x, mean_sum / n));
+            (n, final_sum, mean_sum) = (0.0, 0.0, 0.0);
         }
     }
-    let top = finals
-        .iter()
-        .chain(&means)
-        .map(|p| p.1)
-        .fold(0.0f64, f64::max)
-        .max(1e-3)
-        * 1.1;
-    let series = [
-        Series {
-            name: "final".into(),
-            points: finals,
-        },
-        Series {
-            name: "episode mean".into(),
-            points: means,
-        },
-    ];
+    let top = |points: &[&Vec<(f64, f64)>]| {
+        points
+            .iter()
+            .flat_map(|p| p.iter().map(|q| q.1))
+            .fold(0.0f64, f64::max)
+            .max(1e-3)
+            * 1.1
+    };
+    let limit = top(&[&finals, &means]);
     line_chart(
-        "eval goal distance vs env steps",
-        &series,
-        (0.0, top),
+        "eval goal distance (true, raw units) vs env steps",
+        &[
+            Series {
+                name: "final".into(),
+                points: finals,
+            },
+            Series {
+                name: "episode mean".into(),
+                points: means,
+            },
+        ],
+        (0.0, limit),
         std::io::BufWriter::new(std::fs::File::create(out)?),
+    )?;
+    let limit = top(&[&latent]);
+    line_chart(
+        "exploration final distance in goal space vs env steps",
+        &[Series {
+            name: "latent".into(),
+            points: latent,
+        }],
+        (0.0, limit),
+        std::io::BufWriter::new(std::fs::File::create(
+            out.with_file_name("curve_latent.png"),
+        )?),
     )?;
     Ok(())
 }

@@ -1,11 +1,13 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_replay;
 pub mod dataset;
 pub mod disentangle;
 pub mod encode;
 pub mod envs;
 pub mod eval;
+pub mod monitor;
 pub mod router;
 pub mod vae;
 
