@@ -246,7 +246,7 @@ fn serve(
                         ))
                     }
                 }
-                if sac.updates() % config.publish_every == 0 {
+                if sac.updates().is_multiple_of(config.publish_every) {
                     if let Err(e) = publish(sac, state) {
                         tracing::warn!("{e:#}");
                     }

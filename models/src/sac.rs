@@ -440,10 +440,10 @@ impl Sac {
         });
         let mut q_losses = [0.0; 2];
         let mut mean_q = 0.0;
-        for i in 0..2 {
+        for (i, what) in ["Q1 loss", "Q2 loss"].into_iter().enumerate() {
             let q = self.critics[i].net.forward(&batch.inputs, &batch.actions);
             let loss = q.mse_loss(&target, tch::Reduction::Mean);
-            q_losses[i] = self.finite(if i == 0 { "Q1 loss" } else { "Q2 loss" }, &loss)?;
+            q_losses[i] = self.finite(what, &loss)?;
             if i == 0 {
                 mean_q = q.mean(Kind::Float).double_value(&[]);
             }
@@ -644,30 +644,49 @@ mod tests {
     }
 
     #[test]
-    fn checkpoint_restores_identical_updates() {
-        let _serial = serial();
-        let dir = tempfile::tempdir().unwrap();
+    fn checkpoint_restores_every_network_optimiser_and_counter() {
+        // Compared tensor by tensor, without torch's global generator (other tests use it in parallel).
+        let (dir_a, dir_b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
         let config = SacConfig {
             hidden: vec![32, 32],
             ..Default::default()
         };
         let mut a = Sac::new(5, 2, config.clone(), 1).unwrap();
-        tch::manual_seed(7);
-        let batches: Vec<SacBatch> = (0..4)
-            .map(|_| batch(16, 5, 2, |a| a.sum_dim_intlist(1, true, Kind::Float)))
-            .collect();
-        a.update(&batches[0]).unwrap();
-        a.save(dir.path()).unwrap();
-        let mut b = Sac::new(5, 2, config, 99).unwrap();
-        b.load(dir.path(), a.updates()).unwrap();
-        for batch in &batches[1..] {
-            tch::manual_seed(3);
-            let sa = a.update(batch).unwrap();
-            tch::manual_seed(3);
-            let sb = b.update(batch).unwrap();
-            assert_eq!(sa, sb);
+        for _ in 0..3 {
+            a.update(&batch(16, 5, 2, |a| {
+                a.sum_dim_intlist(1, true, Kind::Float)
+            }))
+            .unwrap();
         }
-        assert_eq!(a.policy_weights(4).unwrap(), b.policy_weights(4).unwrap());
+        a.save(dir_a.path()).unwrap();
+        let mut b = Sac::new(5, 2, config, 99).unwrap();
+        b.load(dir_a.path(), a.updates()).unwrap();
+        b.save(dir_b.path()).unwrap();
+        assert_eq!(b.updates(), 3);
+        let mut files = 0;
+        for entry in std::fs::read_dir(dir_a.path()).unwrap() {
+            let name = entry.unwrap().file_name();
+            let read = |d: &Path| -> std::collections::BTreeMap<String, Tensor> {
+                Tensor::read_safetensors(d.join(&name))
+                    .unwrap()
+                    .into_iter()
+                    .collect()
+            };
+            let (x, y) = (read(dir_a.path()), read(dir_b.path()));
+            assert_eq!(x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>());
+            for (k, t) in &x {
+                assert!(t.equal(&y[k]), "{name:?}: {k} differs after restore");
+            }
+            files += 1;
+        }
+        assert_eq!(files, 10, "6 networks and 4 optimisers");
+        assert_eq!(a.alpha(), b.alpha());
+        let probe = Tensor::rand([4, 5], (Kind::Float, Device::Cpu));
+        assert!(a
+            .policy
+            .net
+            .act(&probe, true)
+            .equal(&b.policy.net.act(&probe, true)));
     }
 
     #[test]

@@ -190,7 +190,7 @@ mod tests {
             l.record_insert(50);
             stored += 50;
         }
-        assert!(stored >= 100 && stored <= 160, "{stored}");
+        assert!((100..=160).contains(&stored), "{stored}");
         assert!(l.may_insert(50).unwrap_err().contains("learner is behind"));
         // Sample until refused; the sampled count then matches the ratio within the window.
         let mut sampled = 0;

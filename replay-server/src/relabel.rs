@@ -159,7 +159,9 @@ mod tests {
     fn goals_follow_the_fractions_and_rewards_the_stored_latents() {
         let task = Task::by_name("push1").unwrap();
         let r = Relabeller::new(&RelabelConfig::default(), task).unwrap();
-        assert_eq!(r.fractions(), (0.2, 0.2, 0.6000000238418579));
+        let (rollout, prior, future) = r.fractions();
+        assert_eq!((rollout, prior), (0.2, 0.2));
+        assert!((future - 0.6).abs() < 1e-6, "{future}");
         let mut store = EpisodeStore::new(10_000);
         for i in 0..20 {
             store.insert(episode(i, 50)).unwrap();
