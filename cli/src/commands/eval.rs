@@ -1,7 +1,8 @@
 //! `wsc eval --run DIR`: the deterministic policy of a run on held-out goal images, scored by the true
 //! goal distance in raw units (final step and episode mean), next to two references measured the same
 //! way: the distance before any action and an untrained policy. Writes `eval.json` and `curve.png`
-//! (evaluation goal distance against env steps from the learner's `metrics.jsonl`).
+//! (evaluation goal distance against env steps from the learner's `metrics.jsonl`), and on Push tasks
+//! the interpretability study (`interpret.png`, see [`super::interpret`]).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -26,6 +27,12 @@ pub struct Args {
     /// Also evaluate an untrained policy of the same shape as a reference.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     untrained_reference: bool,
+    /// Interpretability study (Push): a GRID x GRID sweep of the latent goal over [z_min, z_max] on I.
+    #[arg(long, default_value_t = 5)]
+    grid: usize,
+    /// Start states per grid goal in the interpretability study.
+    #[arg(long, default_value_t = 2)]
+    interpret_seeds: usize,
     #[arg(long)]
     threads: Option<i32>,
 }
@@ -83,6 +90,7 @@ struct Report {
     trained: Scores,
     untrained: Option<Scores>,
     initial_distance_mean: f64,
+    interpretability: Option<super::interpret::Interpretability>,
 }
 
 fn evaluate(
@@ -179,6 +187,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         k,
         args.goals,
     )?;
+    let interpretability = if args.grid >= 2 && args.interpret_seeds >= 1 {
+        super::interpret::study(&mut env, &agent, args.grid, args.interpret_seeds, &args.run)?
+    } else {
+        None
+    };
+    if let Some(i) = &interpretability {
+        for (what, r) in &i.pearson {
+            println!(
+                "interpretability: pearson({what}) = {r:.3} over {} episodes",
+                i.grid * i.grid * i.seeds
+            );
+        }
+    }
     let report = Report {
         task: task.name.to_string(),
         goals: args.goals,
@@ -187,6 +208,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         trained,
         untrained,
         initial_distance_mean: initial,
+        interpretability,
     };
     let path = args.run.join("eval.json");
     std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")?;

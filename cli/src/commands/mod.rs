@@ -7,6 +7,7 @@ pub mod disentangle;
 pub mod encode;
 pub mod envs;
 pub mod eval;
+pub mod interpret;
 pub mod monitor;
 pub mod router;
 pub mod vae;

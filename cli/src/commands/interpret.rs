@@ -1,0 +1,308 @@
+//! The paper's interpretability study ("Is the learned policy interpretable?") for Push tasks: sweep the
+//! latent goal over a grid of `[z_min, z_max]` on the two dimensions of I (normalised `[0, 1]^2`), roll
+//! out the deterministic policy from the same start state for every grid goal, and measure how well each
+//! latent goal dimension predicts the final object coordinate (Pearson). `interpret.png` draws the
+//! object trajectories over the first frame, coloured by grid goal.
+//!
+//! Trajectories are drawn in image coordinates through a table-plane homography fitted here from
+//! rendered frames: the puck is placed at known positions with `Env::set_factors` and its blue pixels
+//! located, so the drawing needs no knowledge of the camera model.
+
+use std::path::Path;
+
+use anyhow::{bail, Context};
+use serde::Serialize;
+use wsc_actor::agent::Agent;
+use wsc_actor::rollout::{episode_seed, run_episode, Goal};
+use wsc_envs::{Env, Family};
+
+const SIZE: usize = 48;
+const SCALE: usize = 8;
+
+#[derive(Debug, Serialize)]
+pub struct Interpretability {
+    pub grid: usize,
+    pub seeds: usize,
+    /// Pearson between goal dimension k (of I) and the final coordinate of factor I_k.
+    pub pearson: Vec<(String, f64)>,
+}
+
+fn pearson(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (a, b) in x.iter().zip(y) {
+        sxy += (a - mx) * (b - my);
+        sxx += (a - mx).powi(2);
+        syy += (b - my).powi(2);
+    }
+    sxy / (sxx * syy).sqrt()
+}
+
+/// Centroid of the target puck's blue pixels, if enough are visible.
+fn blue_centroid(image: &[u8]) -> Option<(f64, f64)> {
+    let (mut n, mut su, mut sv) = (0.0, 0.0, 0.0);
+    for (i, p) in image.chunks_exact(3).enumerate() {
+        let (r, g, b) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        if b > 150.0 && b > r + 80.0 && b > g + 30.0 {
+            n += 1.0;
+            su += (i % SIZE) as f64 + 0.5;
+            sv += (i / SIZE) as f64 + 0.5;
+        }
+    }
+    (n >= 4.0).then(|| (su / n, sv / n))
+}
+
+/// Solves the 8x8 normal equations of the direct linear transform (h33 = 1).
+fn fit_homography(points: &[((f64, f64), (f64, f64))]) -> Option<[f64; 8]> {
+    let mut a = [[0.0f64; 9]; 8];
+    for &((x, y), (u, v)) in points {
+        for row in [
+            [x, y, 1.0, 0.0, 0.0, 0.0, -x * u, -y * u, u],
+            [0.0, 0.0, 0.0, x, y, 1.0, -x * v, -y * v, v],
+        ] {
+            for i in 0..8 {
+                for j in 0..9 {
+                    a[i][j] += row[i] * row[j];
+                }
+            }
+        }
+    }
+    // Gaussian elimination with partial pivoting.
+    for c in 0..8 {
+        let p = (c..8).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
+        if a[p][c].abs() < 1e-12 {
+            return None;
+        }
+        a.swap(c, p);
+        for r in 0..8 {
+            if r != c {
+                let f = a[r][c] / a[c][c];
+                for k in c..9 {
+                    a[r][k] -= f * a[c][k];
+                }
+            }
+        }
+    }
+    let mut h = [0.0; 8];
+    for i in 0..8 {
+        h[i] = a[i][8] / a[i][i];
+    }
+    Some(h)
+}
+
+fn project(h: &[f64; 8], (x, y): (f64, f64)) -> (f64, f64) {
+    let w = h[6] * x + h[7] * y + 1.0;
+    (
+        (h[0] * x + h[1] * y + h[2]) / w,
+        (h[3] * x + h[4] * y + h[5]) / w,
+    )
+}
+
+/// Table-plane xy of the target puck -> pixel coordinates of the 48x48 frame.
+fn calibrate(env: &mut Env) -> anyhow::Result<[f64; 8]> {
+    let task = env.task();
+    let specs = task.factors();
+    let interest = task.interest();
+    let (ix, iy) = (interest[0], interest[1]);
+    let mut points = Vec::new();
+    for a in 0..4 {
+        for b in 0..4 {
+            env.reset(0)?;
+            // Every factor at the middle of its range, except the puck on a 4x4 grid and the hand in the
+            // far corner, so it does not hide the puck.
+            let mut f: Vec<f32> = specs.iter().map(|s| (s.low + s.high) / 2.0).collect();
+            let t = |k: usize, s: f32| specs[k].low + (specs[k].high - specs[k].low) * s;
+            f[ix] = t(ix, 0.1 + 0.8 * a as f32 / 3.0);
+            f[iy] = t(iy, 0.1 + 0.8 * b as f32 / 3.0);
+            f[0] = if a < 2 { specs[0].high } else { specs[0].low };
+            f[1] = if b < 2 { specs[1].high } else { specs[1].low };
+            let Ok(achieved) = env.set_factors(&f) else {
+                continue;
+            };
+            if let Some(px) = blue_centroid(&env.render()?) {
+                points.push(((f64::from(achieved[ix]), f64::from(achieved[iy])), px));
+            }
+        }
+    }
+    if points.len() < 6 {
+        bail!(
+            "only {} puck positions were visible for calibration",
+            points.len()
+        );
+    }
+    fit_homography(&points).context("calibration points are degenerate")
+}
+
+fn line(canvas: &mut [u8], width: usize, a: (f64, f64), b: (f64, f64), color: [u8; 3]) {
+    let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()) as usize).max(1);
+    for s in 0..=steps {
+        let t = s as f64 / steps as f64;
+        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+        for dx in 0..2 {
+            for dy in 0..2 {
+                let (px, py) = (x as isize + dx, y as isize + dy);
+                if px >= 0
+                    && py >= 0
+                    && (px as usize) < width
+                    && (py as usize) < canvas.len() / 3 / width
+                {
+                    let o = 3 * (py as usize * width + px as usize);
+                    canvas[o..o + 3].copy_from_slice(&color);
+                }
+            }
+        }
+    }
+}
+
+/// Runs the study for a Push task, writing `interpret.png` into `out_dir`; `None` for other families.
+pub fn study(
+    env: &mut Env,
+    agent: &Agent,
+    grid: usize,
+    seeds: usize,
+    out_dir: &Path,
+) -> anyhow::Result<Option<Interpretability>> {
+    let task = env.task();
+    if !matches!(task.family, Family::Push { .. }) || task.interest().len() != 2 {
+        return Ok(None);
+    }
+    let homography = calibrate(env)?;
+    let interest = task.interest();
+    let specs = task.factors();
+    let k = specs.len();
+    let (mut goals, mut finals) = (vec![Vec::new(); 2], vec![Vec::new(); 2]);
+    let mut first_frame = Vec::new();
+    let mut trajectories = Vec::new();
+    for seed in 0..seeds {
+        for gi in 0..grid {
+            for gj in 0..grid {
+                let g = [gi as f32 / (grid - 1) as f32, gj as f32 / (grid - 1) as f32];
+                let goal = Goal {
+                    latent: g.to_vec(),
+                    factors: None,
+                };
+                let r = run_episode(
+                    env,
+                    agent,
+                    episode_seed(1, "interpret", 0, seed as u64),
+                    goal,
+                    true,
+                    || true,
+                )?
+                .expect("interpretability episodes are never abandoned");
+                let path: Vec<(f64, f64)> = r
+                    .factors
+                    .chunks_exact(k)
+                    .map(|f| (f64::from(f[interest[0]]), f64::from(f[interest[1]])))
+                    .collect();
+                let last = *path.last().expect("an episode has states");
+                for d in 0..2 {
+                    goals[d].push(f64::from(g[d]));
+                    finals[d].push(if d == 0 { last.0 } else { last.1 });
+                }
+                if seed == 0 {
+                    if first_frame.is_empty() {
+                        first_frame = r.frames[..SIZE * SIZE * 3].to_vec();
+                    }
+                    trajectories.push((g, path));
+                }
+            }
+        }
+    }
+    let pearson = (0..2)
+        .map(|d| {
+            (
+                format!("goal {d} vs final {}", specs[interest[d]].name),
+                pearson(&goals[d], &finals[d]),
+            )
+        })
+        .collect();
+
+    // The first frame, 8x larger, with every seed-0 trajectory: colour red along goal dim 0 and blue
+    // along goal dim 1, a square at the end.
+    let width = SIZE * SCALE;
+    let mut canvas = vec![0u8; width * width * 3];
+    for y in 0..width {
+        for x in 0..width {
+            let s = 3 * ((y / SCALE) * SIZE + x / SCALE);
+            let o = 3 * (y * width + x);
+            // Dimmed so the lines stand out.
+            for c in 0..3 {
+                canvas[o + c] = (u16::from(first_frame[s + c]) * 3 / 5) as u8;
+            }
+        }
+    }
+    for (g, path) in &trajectories {
+        let color = [(g[0] * 255.0) as u8, 60, (g[1] * 255.0) as u8];
+        let px: Vec<(f64, f64)> = path
+            .iter()
+            .map(|&p| {
+                let (u, v) = project(&homography, p);
+                (u * SCALE as f64, v * SCALE as f64)
+            })
+            .collect();
+        for w in px.windows(2) {
+            line(&mut canvas, width, w[0], w[1], color);
+        }
+        if let Some(&end) = px.last() {
+            for dx in -3..=3 {
+                line(
+                    &mut canvas,
+                    width,
+                    (end.0 + dx as f64, end.1 - 3.0),
+                    (end.0 + dx as f64, end.1 + 3.0),
+                    color,
+                );
+            }
+        }
+    }
+    wsc_envs::font::draw_text(
+        &mut canvas,
+        width,
+        4,
+        4,
+        &format!("{} GRID GOALS, RED = GOAL 0, BLUE = GOAL 1", grid * grid),
+        2,
+        [255, 255, 255],
+    );
+    let path = out_dir.join("interpret.png");
+    wsc_envs::preview::write_rgb_png(
+        width,
+        width,
+        &canvas,
+        std::io::BufWriter::new(std::fs::File::create(&path)?),
+    )?;
+    Ok(Some(Interpretability {
+        grid,
+        seeds,
+        pearson,
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn homography_recovers_a_projective_map() {
+        let h = [30.0, 2.0, 24.0, -1.0, 25.0, 20.0, 0.1, -0.2];
+        let points: Vec<_> = [
+            (-0.2, 0.5),
+            (0.2, 0.5),
+            (0.0, 0.6),
+            (-0.1, 0.7),
+            (0.15, 0.65),
+            (0.05, 0.45),
+        ]
+        .into_iter()
+        .map(|p| (p, project(&h, p)))
+        .collect();
+        let fit = fit_homography(&points).unwrap();
+        for (p, q) in &points {
+            let r = project(&fit, *p);
+            assert!((r.0 - q.0).abs() < 1e-6 && (r.1 - q.1).abs() < 1e-6);
+        }
+        assert!((pearson(&[1.0, 2.0, 3.0], &[2.0, 4.0, 6.5]) - 0.9988).abs() < 1e-3);
+    }
+}
