@@ -21,6 +21,8 @@ pub enum Bench {
     Vae(VaeArgs),
     /// The replay server's insert and sample + relabel paths, in-process, at capacity.
     Replay(super::bench_replay::Args),
+    /// Milliseconds per SAC update (batch fetch included), against the same update in PyTorch.
+    Sac(super::bench_sac::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -87,7 +89,7 @@ const DISENTANGLE_WARMUP: usize = 5;
 const VAE_SCRIPT: &str = include_str!("../../../bench/vae_step.py");
 
 /// Runs a PyTorch baseline script (embedded in the binary) and returns its `ms_per_iter`.
-fn torch_baseline(
+pub(super) fn torch_baseline(
     python: Option<PathBuf>,
     file: &str,
     script_text: &str,
@@ -240,6 +242,7 @@ pub fn run(bench: Bench) -> anyhow::Result<ExitCode> {
         Bench::Disentangle(args) => disentangle(args),
         Bench::Vae(args) => vae(args),
         Bench::Replay(args) => super::bench_replay::run(args),
+        Bench::Sac(args) => super::bench_sac::run(args),
     }
 }
 

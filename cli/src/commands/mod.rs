@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_replay;
+pub mod bench_sac;
 pub mod dataset;
 pub mod disentangle;
 pub mod encode;
