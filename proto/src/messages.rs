@@ -45,7 +45,9 @@ pub struct Episode {
     pub factor_dim: u32,
     /// Size of the observation encoder's latent (the VAE mean the policy saw).
     pub latent_dim: u32,
-    /// `(steps + 1) x 48 x 48 x 3` RGB bytes.
+    /// `(steps + 1) x 48 x 48 x 3` RGB bytes. (`serde_bytes` writes them in one copy; the bytes on
+    /// the wire are the same as a plain `Vec<u8>`'s under bincode.)
+    #[serde(with = "serde_bytes")]
     pub frames: Vec<u8>,
     /// `steps x action_dim`.
     pub actions: Vec<f32>,
@@ -160,7 +162,9 @@ pub struct TransitionBatch {
     pub goal_dim: u32,
     pub latent_dim: u32,
     /// `batch_size x 48 x 48 x 3` each, or empty when the request did not ask for images.
+    #[serde(with = "serde_bytes")]
     pub observations: Vec<u8>,
+    #[serde(with = "serde_bytes")]
     pub next_observations: Vec<u8>,
     /// `batch_size x latent_dim` each: the observation encoder's means.
     pub observation_latents: Vec<f32>,
