@@ -158,13 +158,9 @@ fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     watch.wait_for("replay/replay", "inserted_transitions", 100.0, STARTUP);
     watch.wait_for("learner/learner", "updates", 10.0, STARTUP);
     let version = watch.wait_for("replay/replay", "episode_policy_version_max", 5.0, STARTUP);
-    assert!(watch.value("learner/learner", "policy_version").unwrap() >= version);
-    assert!(
-        watch
-            .value("replay/replay", "goal_future_fraction")
-            .unwrap()
-            > 0.0
-    );
+    // The learner published at least that version (its stats may arrive after the replay's).
+    watch.wait_for("learner/learner", "policy_version", version, STARTUP);
+    watch.wait_for("replay/replay", "goal_future_fraction", 1e-9, STARTUP);
     watch.wait_for("actor/actor-0", "policy_version", 5.0, STARTUP);
     // Evaluation episodes report a true goal distance.
     watch.wait_for("actor/actor-0", "eval_episodes", 1.0, STARTUP);
