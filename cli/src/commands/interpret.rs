@@ -53,8 +53,11 @@ fn blue_centroid(image: &[u8]) -> Option<(f64, f64)> {
     (n >= 4.0).then(|| (su / n, sv / n))
 }
 
+/// A table-plane point (x, y) and the pixel (u, v) it appears at.
+type Correspondence = ((f64, f64), (f64, f64));
+
 /// Solves the 8x8 normal equations of the direct linear transform (h33 = 1).
-fn fit_homography(points: &[((f64, f64), (f64, f64))]) -> Option<[f64; 8]> {
+fn fit_homography(points: &[Correspondence]) -> Option<[f64; 8]> {
     let mut a = [[0.0f64; 9]; 8];
     for &((x, y), (u, v)) in points {
         for row in [
@@ -75,11 +78,12 @@ fn fit_homography(points: &[((f64, f64), (f64, f64))]) -> Option<[f64; 8]> {
             return None;
         }
         a.swap(c, p);
-        for r in 0..8 {
+        let pivot = a[c];
+        for (r, row) in a.iter_mut().enumerate() {
             if r != c {
-                let f = a[r][c] / a[c][c];
-                for k in c..9 {
-                    a[r][k] -= f * a[c][k];
+                let f = row[c] / pivot[c];
+                for (x, p) in row.iter_mut().zip(pivot).skip(c) {
+                    *x -= f * p;
                 }
             }
         }
