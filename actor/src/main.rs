@@ -18,6 +18,7 @@ use wsc_actor::rollout::{episode_seed, run_episode, Goal, Rollout};
 use wsc_envs::{Env, Task};
 use wsc_models::sac::SacConfig;
 use wsc_node::network::NetworkArgs;
+use wsc_node::query::{ask, Answer};
 use wsc_node::shutdown::Shutdown;
 use wsc_node::stats::StatsPublisher;
 use wsc_node::waiting::WaitLog;
@@ -145,37 +146,6 @@ struct Totals {
     weights_updates: u64,
 }
 
-/// Asks the replay server whether the next episode is admitted. `None`: nobody answered.
-fn ask_admission(
-    session: &Session,
-    key: &str,
-    timeout: Duration,
-) -> Option<Result<Admission, String>> {
-    let replies = session.get(key).timeout(timeout).wait().ok()?;
-    let reply = replies.recv().ok()?;
-    Some(match reply.result() {
-        Ok(sample) => Admission::decode(&sample.payload().to_bytes()).map_err(|e| e.to_string()),
-        Err(e) => Err(format!(
-            "error reply: {}",
-            String::from_utf8_lossy(&e.payload().to_bytes())
-        )),
-    })
-}
-
-/// Pulls the learner's current weights from its queryable.
-fn fetch_weights(
-    session: &Session,
-    key: &str,
-    timeout: Duration,
-) -> Option<Result<Weights, String>> {
-    let replies = session.get(key).timeout(timeout).wait().ok()?;
-    let reply = replies.recv().ok()?;
-    Some(match reply.result() {
-        Ok(sample) => Weights::decode(&sample.payload().to_bytes()).map_err(|e| e.to_string()),
-        Err(e) => Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
-    })
-}
-
 fn install(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, String>) {
     match w {
         Ok(w) if agent.policy_version().is_none_or(|v| w.version > v) => {
@@ -280,9 +250,10 @@ fn serve(
             install(agent, &mut totals, w);
         }
         if agent.policy_version().is_none() {
-            match fetch_weights(session, &topics.weights(), timeout) {
-                Some(w) => install(agent, &mut totals, w),
-                None => weights_wait.tick("no learner has answered yet"),
+            match ask::<Weights>(session, &topics.weights(), None, timeout) {
+                Answer::Reply(w) => install(agent, &mut totals, Ok(w)),
+                Answer::Bad(e) => install(agent, &mut totals, Err(e)),
+                Answer::NoAnswer => weights_wait.tick("no learner has answered yet"),
             }
             if agent.policy_version().is_none() {
                 shutdown.sleep(Duration::from_millis(200));
@@ -290,19 +261,19 @@ fn serve(
             }
             weights_wait.reset();
         }
-        match ask_admission(session, &topics.admit(), timeout) {
-            Some(Ok(a)) if a.admitted => admission_wait.reset(),
-            Some(Ok(a)) => {
+        match ask::<Admission>(session, &topics.admit(), None, timeout) {
+            Answer::Reply(a) if a.admitted => admission_wait.reset(),
+            Answer::Reply(a) => {
                 admission_wait.tick(&a.reason);
                 shutdown.sleep(Duration::from_millis(100));
                 continue;
             }
-            Some(Err(e)) => {
+            Answer::Bad(e) => {
                 admission_wait.tick(&format!("bad answer: {e}"));
                 shutdown.sleep(Duration::from_millis(500));
                 continue;
             }
-            None => {
+            Answer::NoAnswer => {
                 admission_wait.tick("no replay server answers");
                 continue;
             }
@@ -324,16 +295,15 @@ fn serve(
             tracing::info!("episode abandoned for shutdown");
             break;
         };
-        let episode = to_message(&rollout, task, &args.id, epoch, index, version, agent);
+        let (steps, latent_distance) = (rollout.steps, rollout.final_latent_distance);
+        let episode = to_message(rollout, task, &args.id, epoch, index, version, agent);
         if let Err(e) = publisher.put(episode.encode()).wait() {
             tracing::warn!("could not publish episode {index}: {e}");
         }
         index += 1;
         totals.episodes += 1;
-        totals.env_steps += rollout.steps as u64;
-        totals
-            .recent_latent_distance
-            .push_back(rollout.final_latent_distance);
+        totals.env_steps += steps as u64;
+        totals.recent_latent_distance.push_back(latent_distance);
         if totals.recent_latent_distance.len() > 20 {
             totals.recent_latent_distance.pop_front();
         }
@@ -367,7 +337,7 @@ fn serve(
 }
 
 fn to_message(
-    r: &Rollout,
+    r: Rollout,
     task: &Task,
     id: &str,
     epoch: u32,
@@ -391,12 +361,12 @@ fn to_message(
         goal_dim: agent.goal_dim() as u32,
         factor_dim: task.factors().len() as u32,
         latent_dim: agent.latent_dim() as u32,
-        frames: r.frames.clone(),
-        actions: r.actions.clone(),
-        goal: r.goal.latent.clone(),
-        achieved: r.achieved.clone(),
-        factors: r.factors.clone(),
-        observation_latents: r.observation_latents.clone(),
+        frames: r.frames,
+        actions: r.actions,
+        goal: r.goal.latent,
+        achieved: r.achieved,
+        factors: r.factors,
+        observation_latents: r.observation_latents,
     }
 }
 

@@ -7,11 +7,12 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use wsc_node::query::{ask, Answer};
 use wsc_node::shutdown::Shutdown;
 use wsc_node::waiting::WaitLog;
 use wsc_proto::messages::{SampleKind, SampleReply, SampleRequest, TransitionBatch};
 use wsc_proto::WireMessage;
-use zenoh::{Session, Wait};
+use zenoh::Session;
 
 /// What the prefetcher hands to the update loop.
 pub enum Fetched {
@@ -56,23 +57,25 @@ impl Prefetcher {
                         with_images: false,
                         learner_version: v.load(Ordering::Relaxed),
                     };
-                    let fetched = match ask(&session, &key, &request, timeout) {
-                        Ok(SampleReply::Batch(batch)) => {
+                    let answer =
+                        ask::<SampleReply>(&session, &key, Some(request.encode()), timeout);
+                    let fetched = match answer {
+                        Answer::Reply(SampleReply::Batch(batch)) => {
                             wait.reset();
                             Fetched::Batch(batch)
                         }
-                        Ok(SampleReply::NotReady { reason, .. }) => {
+                        Answer::Reply(SampleReply::NotReady { reason, .. }) => {
                             wait.tick(&reason);
                             stopping.sleep(Duration::from_millis(50));
                             continue;
                         }
-                        Ok(SampleReply::Refused { reason }) => Fetched::Refused(reason),
-                        Err(Problem::NoAnswer) => {
+                        Answer::Reply(SampleReply::Refused { reason }) => Fetched::Refused(reason),
+                        Answer::NoAnswer => {
                             wait.tick("no replay server answers; retrying");
                             stopping.sleep(Duration::from_millis(500));
                             continue;
                         }
-                        Err(Problem::Bad(e)) => {
+                        Answer::Bad(e) => {
                             b.fetch_add(1, Ordering::Relaxed);
                             tracing::warn!("dropped a bad sample reply: {e}");
                             stopping.sleep(Duration::from_millis(500));
@@ -103,32 +106,5 @@ impl Prefetcher {
         if let Some(h) = self.handle.take() {
             let _ = h.join();
         }
-    }
-}
-
-enum Problem {
-    NoAnswer,
-    Bad(String),
-}
-
-fn ask(
-    session: &Session,
-    key: &str,
-    request: &SampleRequest,
-    timeout: Duration,
-) -> Result<SampleReply, Problem> {
-    let replies = session
-        .get(key)
-        .payload(request.encode())
-        .timeout(timeout)
-        .wait()
-        .map_err(|e| Problem::Bad(e.to_string()))?;
-    let reply = replies.recv().map_err(|_| Problem::NoAnswer)?;
-    match reply.result() {
-        Ok(sample) => SampleReply::decode(&sample.payload().to_bytes())
-            .map_err(|e| Problem::Bad(e.to_string())),
-        Err(e) => Err(Problem::Bad(
-            String::from_utf8_lossy(&e.payload().to_bytes()).into_owned(),
-        )),
     }
 }
