@@ -65,14 +65,7 @@ struct Args {
 
 fn main() -> ExitCode {
     wsc_node::init_logging();
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("wsc-actor: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    wsc_node::exit_code("wsc-actor", run(Args::parse()))
 }
 
 /// Reads, increments and writes `<dir>/<id>.epoch`.

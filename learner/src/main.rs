@@ -60,14 +60,7 @@ struct Args {
 
 fn main() -> ExitCode {
     wsc_node::init_logging();
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("wsc-learner: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    wsc_node::exit_code("wsc-learner", run(Args::parse()))
 }
 
 fn run(args: Args) -> anyhow::Result<()> {

@@ -26,6 +26,19 @@ pub fn init_logging() {
         .try_init();
 }
 
+/// A service's exit: success, or the whole error chain both in the log and on stderr (a service's log
+/// may go to a file the user is not looking at) and exit status 1.
+pub fn exit_code(binary: &str, result: anyhow::Result<()>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("{binary}: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// Seconds since the Unix epoch.
 pub fn unix_time() -> f64 {
     std::time::SystemTime::now()

@@ -43,14 +43,7 @@ struct Args {
 
 fn main() -> ExitCode {
     wsc_node::init_logging();
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("wsc-replay: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    wsc_node::exit_code("wsc-replay", run(Args::parse()))
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
