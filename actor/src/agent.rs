@@ -1,8 +1,9 @@
 //! Frames in, policy inputs and achieved goals out.
 //!
-//! The goal space is the disentangled encoder's mean on the indices I, normalised by the z range of the
-//! training images: `(e_i(s) - z_min_i) / (z_max_i - z_min_i)`, so p(Z_I) is Uniform[0, 1]^|I|. The
-//! policy sees `[VAE mean of the frame, goal]`.
+//! WSC's goal space is the disentangled encoder's mean on the indices I, normalised by the z range of
+//! the training images: `(e_i(s) - z_min_i) / (z_max_i - z_min_i)`, so p(Z_I) is Uniform[0, 1]^|I|.
+//! RIG's is the observation VAE's mean, with the VAE prior N(0, I). Either way the policy sees
+//! `[VAE mean of the frame, goal]`.
 
 use std::path::Path;
 
@@ -12,6 +13,7 @@ use wsc_models::rank_pairing::{self, images_to_tensor, Encoder};
 use wsc_models::sac::{Policy, SacConfig};
 use wsc_models::vae::{self, Vae};
 use wsc_models::weights;
+use wsc_node::method::Method;
 use wsc_proto::messages::Weights;
 
 #[derive(Debug, thiserror::Error)]
@@ -34,12 +36,24 @@ pub enum AgentError {
     Weights(#[from] weights::WeightsError),
 }
 
+/// How a frame becomes an achieved goal.
+enum GoalEncoder {
+    /// WSC: the disentangled encoder's mean on I, normalised by the z range.
+    Disentangled {
+        _vs: nn::VarStore,
+        // Boxed: the encoder's modules are large beside the other variant.
+        encoder: Box<Encoder>,
+        interest: Vec<usize>,
+        z_min: Vec<f32>,
+        z_span: Vec<f32>,
+    },
+    /// RIG: the observation VAE's mean itself.
+    VaeMean,
+}
+
 pub struct Agent {
-    _encoder_vs: nn::VarStore,
-    encoder: Encoder,
-    interest: Vec<usize>,
-    z_min: Vec<f32>,
-    z_span: Vec<f32>,
+    method: Method,
+    goals: GoalEncoder,
     _vae_vs: nn::VarStore,
     vae: Vae,
     latent_dim: usize,
@@ -48,59 +62,81 @@ pub struct Agent {
     policy_version: Option<u64>,
 }
 
+/// Loads the disentangled encoder and the z range of I (WSC's goal space).
+fn load_disentangled(task: &Task, dir: &Path) -> Result<GoalEncoder, AgentError> {
+    let enc_err = |source| AgentError::Encoder {
+        dir: dir.display().to_string(),
+        source,
+    };
+    let (info, vs, encoder) = wsc_models::disentangle::load_encoder(dir).map_err(enc_err)?;
+    let ranges = wsc_models::disentangle::load_z_range(dir).map_err(enc_err)?;
+    let interest = info.interest.clone();
+    if interest != task.interest() {
+        return Err(AgentError::Mismatch(format!(
+            "the encoder in {} was trained with I = {:?}, task {} has I = {:?}",
+            dir.display(),
+            interest,
+            task.name,
+            task.interest()
+        )));
+    }
+    let mut z_min = Vec::new();
+    let mut z_span = Vec::new();
+    for &i in &interest {
+        let r = ranges
+            .iter()
+            .find(|r| r.index == i)
+            .ok_or_else(|| AgentError::Mismatch(format!("z_range.json has no dimension {i}")))?;
+        z_min.push(r.min);
+        // A degenerate range would divide by zero; such a dimension carries no goal information.
+        z_span.push((r.max - r.min).max(1e-6));
+    }
+    Ok(GoalEncoder::Disentangled {
+        _vs: vs,
+        encoder: Box::new(encoder),
+        interest,
+        z_min,
+        z_span,
+    })
+}
+
 impl Agent {
-    /// Loads the phase-1 outputs and builds an (untrained) policy of the shape `sac` describes.
+    /// Loads the phase-1 outputs the method needs and builds an (untrained) policy of the shape `sac`
+    /// describes. WSC needs the disentangled encoder (`disentangle_dir`); RIG ignores it.
     pub fn load(
         task: &Task,
-        disentangle_dir: &Path,
+        method: Method,
+        disentangle_dir: Option<&Path>,
         vae_dir: &Path,
         sac: &SacConfig,
     ) -> Result<Self, AgentError> {
-        let enc_err = |source| AgentError::Encoder {
-            dir: disentangle_dir.display().to_string(),
-            source,
-        };
-        let (info, encoder_vs, encoder) =
-            wsc_models::disentangle::load_encoder(disentangle_dir).map_err(enc_err)?;
-        let ranges = wsc_models::disentangle::load_z_range(disentangle_dir).map_err(enc_err)?;
-        let interest = info.interest.clone();
-        if interest != task.interest() {
-            return Err(AgentError::Mismatch(format!(
-                "the encoder in {} was trained with I = {:?}, task {} has I = {:?}",
-                disentangle_dir.display(),
-                interest,
-                task.name,
-                task.interest()
-            )));
-        }
-        let mut z_min = Vec::new();
-        let mut z_span = Vec::new();
-        for &i in &interest {
-            let r = ranges.iter().find(|r| r.index == i).ok_or_else(|| {
-                AgentError::Mismatch(format!("z_range.json has no dimension {i}"))
+        wsc_node::method::check(method).map_err(AgentError::Mismatch)?;
+        let goals = if method.goals_in_vae_space() {
+            GoalEncoder::VaeMean
+        } else {
+            let dir = disentangle_dir.ok_or_else(|| {
+                AgentError::Mismatch(
+                    "WSC needs the disentangled encoder (`wsc disentangle` output)".to_string(),
+                )
             })?;
-            z_min.push(r.min);
-            // A degenerate range would divide by zero; such a dimension carries no goal information.
-            z_span.push((r.max - r.min).max(1e-6));
-        }
+            load_disentangled(task, dir)?
+        };
         let (vae_info, vae_vs, vae) = vae::load(vae_dir).map_err(|source| AgentError::Vae {
             dir: vae_dir.display().to_string(),
             source,
         })?;
         let latent_dim = vae_info.latents;
+        let goal_dim = wsc_node::method::goal_dim(method, task.interest().len(), latent_dim);
         let policy_vs = nn::VarStore::new(Device::Cpu);
         let policy = Policy::new(
             &policy_vs.root(),
-            (latent_dim + interest.len()) as i64,
+            (latent_dim + goal_dim) as i64,
             task.action_dim() as i64,
             sac,
         );
         Ok(Self {
-            _encoder_vs: encoder_vs,
-            encoder,
-            interest,
-            z_min,
-            z_span,
+            method,
+            goals,
             _vae_vs: vae_vs,
             vae,
             latent_dim,
@@ -110,26 +146,49 @@ impl Agent {
         })
     }
 
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
     pub fn goal_dim(&self) -> usize {
-        self.interest.len()
+        match &self.goals {
+            GoalEncoder::Disentangled { interest, .. } => interest.len(),
+            GoalEncoder::VaeMean => self.latent_dim,
+        }
     }
 
     pub fn latent_dim(&self) -> usize {
         self.latent_dim
     }
 
-    /// The VAE mean and the normalised achieved goal of each of `images` (N x 48 x 48 x 3).
+    /// A goal from the method's prior (exploration goals).
+    pub fn prior_goal(&self, rng: &mut impl rand::Rng) -> Vec<f32> {
+        wsc_node::method::prior_goal(self.method, self.goal_dim(), rng)
+    }
+
+    /// The VAE mean and the achieved goal of each of `images` (N x 48 x 48 x 3).
     pub fn observe_many(&self, images: &[u8]) -> (Vec<f32>, Vec<f32>) {
         let x = images_to_tensor(images, Device::Cpu);
-        let latents = vae::encode_means(&self.vae, &x);
-        let z = rank_pairing::encode_means(&self.encoder, &x);
-        let index =
-            Tensor::from_slice(&self.interest.iter().map(|&i| i as i64).collect::<Vec<_>>());
-        let z_i = z.index_select(1, &index);
-        let min = Tensor::from_slice(&self.z_min).unsqueeze(0);
-        let span = Tensor::from_slice(&self.z_span).unsqueeze(0);
-        let achieved = (z_i - min) / span;
-        (to_vec(&latents), to_vec(&achieved))
+        let latents = to_vec(&vae::encode_means(&self.vae, &x));
+        let achieved = match &self.goals {
+            GoalEncoder::Disentangled {
+                encoder,
+                interest,
+                z_min,
+                z_span,
+                ..
+            } => {
+                let z = rank_pairing::encode_means(encoder, &x);
+                let index =
+                    Tensor::from_slice(&interest.iter().map(|&i| i as i64).collect::<Vec<_>>());
+                let z_i = z.index_select(1, &index);
+                let min = Tensor::from_slice(z_min).unsqueeze(0);
+                let span = Tensor::from_slice(z_span).unsqueeze(0);
+                to_vec(&((z_i - min) / span))
+            }
+            GoalEncoder::VaeMean => latents.clone(),
+        };
+        (latents, achieved)
     }
 
     /// [`Agent::observe_many`] for one frame.

@@ -41,16 +41,17 @@ struct Args {
     /// Actor id (letters, digits, '-', '_', '.'); unique within the run.
     #[arg(long)]
     id: String,
-    /// `wsc disentangle` output: encoder weights and z_range.json.
+    /// `wsc disentangle` output: encoder weights and z_range.json (WSC's goal space; a RIG run does
+    /// not need it).
     #[arg(long, value_name = "DIR")]
-    disentangle: PathBuf,
+    disentangle: Option<PathBuf>,
     /// `wsc vae` output: the observation encoder.
     #[arg(long, value_name = "DIR")]
     vae: PathBuf,
     /// Goal images with their factors (a dataset's eval.npz) for evaluation episodes.
     #[arg(long, value_name = "FILE.npz")]
     goals: PathBuf,
-    /// Run configuration (TOML); this actor reads [actor] and [sac].
+    /// Run configuration (TOML); this actor reads `method`, [actor] and [sac].
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Where the actor keeps its epoch counter (`<id>.epoch`), so a restart gets a new epoch.
@@ -136,8 +137,13 @@ struct Totals {
     last_eval_final_distance: Option<f32>,
     recent_latent_distance: VecDeque<f32>,
     bad_weights: u64,
+    /// When a refusal of weights was last logged (a mismatched actor is refused every broadcast).
+    refusal_logged: Option<Instant>,
     weights_updates: u64,
 }
+
+/// How often a run of refused weights repeats its warning.
+const REFUSAL_LOG_EVERY: Duration = Duration::from_secs(10);
 
 fn install(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, String>) {
     match w {
@@ -150,7 +156,19 @@ fn install(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, String>) {
                 }
                 Err(e) => {
                     totals.bad_weights += 1;
-                    tracing::warn!("refused policy weights version {version}: {e}");
+                    if totals
+                        .refusal_logged
+                        .is_none_or(|t| t.elapsed() >= REFUSAL_LOG_EVERY)
+                    {
+                        totals.refusal_logged = Some(Instant::now());
+                        tracing::warn!(
+                            "refused policy weights version {version} ({} refused so far): {e} \
+                             (this actor runs method {} with its [sac]; the learner's must be the \
+                             same)",
+                            totals.bad_weights,
+                            agent.method()
+                        );
+                    }
                 }
             }
         }
@@ -166,6 +184,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let config: ActorConfig = wsc_node::config_file::load_section(args.config.as_deref(), "actor")?;
     let sac: SacConfig = wsc_node::config_file::load_section(args.config.as_deref(), "sac")?;
     sac.validate()?;
+    let method = wsc_node::method::load(args.config.as_deref())?;
     let task = Task::by_name(&args.task)?;
     let topics = Topics::new(&args.run)?;
     let episodes_key = topics.episodes(&args.id)?;
@@ -173,11 +192,11 @@ fn run(args: Args) -> anyhow::Result<()> {
     tch::set_num_threads(config.torch_threads);
     wsc_envs::render_threads::prefer_synchronous_rasteriser();
 
-    let mut agent = Agent::load(task, &args.disentangle, &args.vae, &sac)?;
+    let mut agent = Agent::load(task, method, args.disentangle.as_deref(), &args.vae, &sac)?;
     let goal_images = GoalImages::load(&args.goals, task)?;
     let mut env = Env::new(task)?;
     let epoch = next_epoch(&args.state_dir, &args.id)?;
-    tracing::info!(id = args.id, epoch, task = task.name, "actor starting");
+    tracing::info!(id = args.id, epoch, task = task.name, %method, "actor starting");
 
     let session = args.network.open("client")?;
     let result = serve(
@@ -238,6 +257,10 @@ fn serve(
     let started = Instant::now();
 
     while !shutdown.requested() && args.max_episodes.is_none_or(|m| totals.episodes < m) {
+        // At the top, so an actor that waits (for weights or admission) still reports.
+        if stats.due() {
+            stats.publish(values(&totals, agent, epoch, started));
+        }
         while let Ok(Some(sample)) = weights.try_recv() {
             let w = Weights::decode(&sample.payload().to_bytes()).map_err(|e| e.to_string());
             install(agent, &mut totals, w);
@@ -278,7 +301,7 @@ fn serve(
             goal_images.goal(agent, rng.gen_range(0..goal_images.len()))
         } else {
             Goal {
-                latent: (0..agent.goal_dim()).map(|_| rng.gen::<f32>()).collect(),
+                latent: agent.prior_goal(&mut rng),
                 factors: None,
             }
         };
@@ -315,9 +338,6 @@ fn serve(
                     totals.last_eval_final_distance = Some(last);
                 }
             }
-        }
-        if stats.due() {
-            stats.publish(values(&totals, agent, epoch, started));
         }
     }
     stats.publish(values(&totals, agent, epoch, started));

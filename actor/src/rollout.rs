@@ -9,7 +9,7 @@ use crate::agent::Agent;
 /// The goal an episode is conditioned on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Goal {
-    /// In the normalised goal space.
+    /// In the method's goal space (WSC: normalised e_I; RIG: VAE latent).
     pub latent: Vec<f32>,
     /// The goal image's raw factors, when the goal came from an image (then the true goal distance is
     /// known).
@@ -27,7 +27,7 @@ pub struct Rollout {
     pub achieved: Vec<f32>,
     pub observation_latents: Vec<f32>,
     pub factors: Vec<f32>,
-    /// ||e_I(s_T) - z_g|| in the normalised goal space.
+    /// ||e_I(s_T) - z_g|| in the goal space (RIG: between VAE means).
     pub final_latent_distance: f32,
     /// True goal distance in raw units at the last step and averaged over steps 1..=T (image goals).
     pub final_goal_distance: Option<f32>,

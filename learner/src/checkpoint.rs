@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use wsc_models::sac::{Sac, SacConfig};
+use wsc_node::method::Method;
 
 pub const DIR: &str = "checkpoint";
 /// The policy weights inside the checkpoint (what `wsc eval` loads).
@@ -20,6 +21,9 @@ pub struct State {
     pub version: u64,
     pub env_steps: u64,
     pub task: String,
+    /// Absent in checkpoints written before RIG existed, which were all WSC.
+    #[serde(default)]
+    pub method: Method,
     pub input_dim: i64,
     pub action_dim: i64,
     pub sac: SacConfig,
@@ -69,6 +73,9 @@ pub fn restore(out: &Path, sac: &mut Sac, expected: &State) -> anyhow::Result<Op
     let mut differences = Vec::new();
     if saved.task != expected.task {
         differences.push(format!("task {} vs {}", saved.task, expected.task));
+    }
+    if saved.method != expected.method {
+        differences.push(format!("method {} vs {}", saved.method, expected.method));
     }
     if (saved.input_dim, saved.action_dim) != (expected.input_dim, expected.action_dim) {
         differences.push(format!(

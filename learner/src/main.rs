@@ -19,6 +19,7 @@ use wsc_node::network::NetworkArgs;
 use wsc_node::shutdown::Shutdown;
 use wsc_node::stats::StatsPublisher;
 use wsc_node::waiting::WaitLog;
+use wsc_proto::messages::SampleRequest;
 use wsc_proto::stats::StatsRecord;
 use wsc_proto::topics::{Role, Topics};
 use wsc_proto::WireMessage;
@@ -40,7 +41,7 @@ struct Args {
     /// Output directory: `checkpoint/` and `metrics.jsonl`. Resumes from the checkpoint there.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Run configuration (TOML); the learner reads [learner] and [sac].
+    /// Run configuration (TOML); the learner reads `method`, [learner] and [sac].
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Stop (checkpointing first) once the replay has received this many env steps.
@@ -67,7 +68,9 @@ fn run(args: Args) -> anyhow::Result<()> {
     let config: LearnerConfig =
         wsc_node::config_file::load_section(args.config.as_deref(), "learner")?;
     let sac_config: SacConfig = wsc_node::config_file::load_section(args.config.as_deref(), "sac")?;
+    let method = wsc_node::method::load(args.config.as_deref())?;
     if args.print_config {
+        println!("method = \"{method}\"\n");
         println!("[learner]\n{}", wsc_node::config_file::to_toml(&config));
         println!("[sac]\n{}", wsc_node::config_file::to_toml(&sac_config));
         return Ok(());
@@ -81,7 +84,9 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     let (vae_info, _, _) = wsc_models::vae::load(&args.vae)
         .with_context(|| format!("reading the observation VAE in {}", args.vae.display()))?;
-    let input_dim = (vae_info.latents + task.interest().len()) as i64;
+    let goal_dim = wsc_node::method::goal_dim(method, task.interest().len(), vae_info.latents);
+    let input_dim = (vae_info.latents + goal_dim) as i64;
+    tracing::info!(%method, input_dim, "policy input: VAE latents and goal");
     let action_dim = task.action_dim() as i64;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -92,6 +97,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         version: 0,
         env_steps: 0,
         task: task.name.to_string(),
+        method,
         input_dim,
         action_dim,
         sac: sac_config,
@@ -181,7 +187,12 @@ fn serve(
     let prefetcher = Prefetcher::start(
         session.clone(),
         topics.sample(),
-        config.batch_size,
+        SampleRequest {
+            batch_size: config.batch_size,
+            kind: state.method,
+            with_images: false,
+            learner_version: 0,
+        },
         config.prefetch,
         Duration::from_secs_f64(config.request_timeout_s),
         Duration::from_secs_f64(config.wait_log_every_s),

@@ -10,7 +10,7 @@ use std::time::Duration;
 use wsc_node::query::{ask, Answer};
 use wsc_node::shutdown::Shutdown;
 use wsc_node::waiting::WaitLog;
-use wsc_proto::messages::{SampleKind, SampleReply, SampleRequest, TransitionBatch};
+use wsc_proto::messages::{SampleReply, SampleRequest, TransitionBatch};
 use wsc_proto::WireMessage;
 use zenoh::Session;
 
@@ -34,7 +34,8 @@ impl Prefetcher {
     pub fn start(
         session: Session,
         key: String,
-        batch_size: u32,
+        // What to ask for; its learner version is refreshed from [`Prefetcher::version`] each time.
+        request: SampleRequest,
         depth: usize,
         timeout: Duration,
         log_every: Duration,
@@ -52,10 +53,8 @@ impl Prefetcher {
                 let mut wait = WaitLog::new(format!("batches from {key}"), log_every);
                 while !shutdown.requested() && !stopping.requested() {
                     let request = SampleRequest {
-                        batch_size,
-                        kind: SampleKind::Wsc,
-                        with_images: false,
                         learner_version: v.load(Ordering::Relaxed),
+                        ..request.clone()
                     };
                     let answer =
                         ask::<SampleReply>(&session, &key, Some(request.encode()), timeout);

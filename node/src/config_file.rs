@@ -35,8 +35,9 @@ pub fn load<T: DeserializeOwned + Default>(path: Option<&Path>) -> Result<T, Con
 }
 
 /// The sections a run configuration file may have: one per process kind, plus `[sac]`, which the
-/// learner and the actors must agree on (the policy's shape).
-pub const SECTIONS: [&str; 5] = ["sac", "replay", "learner", "actor", "eval"];
+/// learner and the actors must agree on (the policy's shape), and the top-level key `method`, which
+/// all of them must agree on (see [`crate::method`]).
+pub const SECTIONS: [&str; 6] = ["sac", "replay", "learner", "actor", "eval", "method"];
 
 /// Reads section `[section]` of the run configuration file at `path` into `T` (defaults for whatever
 /// the file leaves out, `T::default()` without a file). A section name outside [`SECTIONS`] is an
@@ -59,8 +60,8 @@ pub fn load_section<T: DeserializeOwned + Default>(
     let mut table: toml::Table = toml::from_str(&text).map_err(|e| parse(e.to_string()))?;
     if let Some(unknown) = table.keys().find(|k| !SECTIONS.contains(&k.as_str())) {
         return Err(parse(format!(
-            "unknown section [{unknown}]; the sections are {}",
-            SECTIONS.map(|s| format!("[{s}]")).join(", ")
+            "unknown section [{unknown}]; a run configuration has the key `method` and the sections {}",
+            SECTIONS[..5].iter().map(|s| format!("[{s}]")).collect::<Vec<_>>().join(", ")
         )));
     }
     match table.remove(section) {

@@ -3,12 +3,14 @@
 //!
 //! * [`network`]: zenoh endpoints from flags or a zenoh config file, multicast scouting off by default.
 //! * [`config_file`]: typed TOML configuration files with errors that name the file and the field.
+//! * [`method`]: the run's method (WSC or RIG) and its goal prior.
 //! * [`query`]: one query, one decoded answer, with a timeout.
 //! * [`shutdown`]: SIGTERM/SIGINT as a flag that every loop polls, and sleeps that wake up for it.
 //! * [`stats`]: the JSON stats every process publishes, and its liveliness token.
 //! * [`waiting`]: rate-limited "still waiting for X" log lines, so no wait is silent.
 
 pub mod config_file;
+pub mod method;
 pub mod network;
 pub mod query;
 pub mod shutdown;

@@ -108,17 +108,45 @@ impl WireMessage for Episode {
     }
 }
 
-/// Which relabelling scheme a batch is drawn with.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// The method of a run: which goal space its goals, achieved goals and rewards live in. The learner
+/// names it in every sample request, so a replay configured for another method refuses instead of
+/// serving goals of the wrong space. In a run configuration file it is the top-level key `method`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum SampleKind {
-    /// Goals and rewards in the disentangled space e_I (the paper's method).
+    /// Goals and rewards in the normalised disentangled space e_I, prior Uniform[0, 1]^|I| (the
+    /// paper's method).
+    #[default]
     Wsc,
-    /// Goals from the VAE prior, reward in VAE space.
+    /// Hindsight relabelling in VAE space without prior goals.
     Her,
-    /// RIG: VAE prior goals, VAE-space reward.
+    /// RIG: goals from the VAE prior N(0, I), reward -||z(s') - z_g|| on the VAE means.
     Rig,
     /// SkewFit: goals from the skewed replay distribution, VAE-space reward.
+    #[serde(rename = "skewfit")]
     SkewFit,
+}
+
+impl SampleKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Wsc => "wsc",
+            Self::Her => "her",
+            Self::Rig => "rig",
+            Self::SkewFit => "skewfit",
+        }
+    }
+
+    /// Whether goals live in the observation VAE's latent space (every method but WSC).
+    pub fn goals_in_vae_space(self) -> bool {
+        self != Self::Wsc
+    }
+}
+
+impl std::fmt::Display for SampleKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// The learner's query to the replay server.

@@ -4,13 +4,15 @@
 //! Layout: `WSCREPL\x01`, a u32 LE header length, the JSON [`Header`], then per episode a u64 LE length
 //! and the episode as its wire message (versioned and validated on read). Written to `.partial` and
 //! renamed, so a crash mid-write leaves the previous checkpoint intact. A checkpoint written under
-//! another task, capacity, limiter or relabelling configuration is refused, never silently mixed.
+//! another task, method, capacity, limiter or relabelling configuration is refused, never silently
+//! mixed.
 
 use std::fs;
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use wsc_node::method::Method;
 use wsc_proto::messages::Episode;
 use wsc_proto::WireMessage;
 
@@ -58,6 +60,9 @@ pub struct Counters {
 pub struct Header {
     pub protocol_version: u16,
     pub task: String,
+    /// Absent in checkpoints written before RIG existed, which were all WSC.
+    #[serde(default)]
+    pub method: Method,
     pub capacity: u64,
     pub relabel: RelabelConfig,
     pub limiter: LimiterConfig,
@@ -69,10 +74,13 @@ pub struct Header {
 
 impl Header {
     /// What differs between this checkpoint and a server about to restore it.
-    pub fn differences(&self, task: &str, config: &ReplayConfig) -> Vec<String> {
+    pub fn differences(&self, task: &str, method: Method, config: &ReplayConfig) -> Vec<String> {
         let mut out = Vec::new();
         if self.task != task {
             out.push(format!("task {} vs {task}", self.task));
+        }
+        if self.method != method {
+            out.push(format!("method {} vs {method}", self.method));
         }
         if self.capacity != config.capacity {
             out.push(format!("capacity {} vs {}", self.capacity, config.capacity));
@@ -130,6 +138,7 @@ pub fn write(dir: &Path, header: &Header, episodes: &[Vec<u8>]) -> Result<u64, C
 pub fn read(
     dir: &Path,
     task: &str,
+    method: Method,
     config: &ReplayConfig,
 ) -> Result<Option<(Header, Vec<Episode>)>, CheckpointError> {
     let path = dir.join(FILE_NAME);
@@ -159,7 +168,7 @@ pub fn read(
         .map_err(|e| corrupt(format!("reading the header: {e}")))?;
     let header: Header =
         serde_json::from_slice(&head).map_err(|e| corrupt(format!("header: {e}")))?;
-    let differences = header.differences(task, config);
+    let differences = header.differences(task, method, config);
     if !differences.is_empty() {
         return Err(CheckpointError::Mismatch {
             path: path.clone(),

@@ -24,8 +24,8 @@ struct Args {
     /// Task the episodes come from (decides the relabelling fractions and the episode length).
     #[arg(long = "env", default_value = "push1")]
     task: String,
-    /// Run configuration (TOML); this server reads its [replay] section, and missing keys keep their
-    /// defaults (see --print-config).
+    /// Run configuration (TOML); this server reads `method` and its [replay] section, and missing
+    /// keys keep their defaults (see --print-config).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Directory for the checkpoint (`replay.ckpt`); restored from on start when present.
@@ -49,14 +49,26 @@ fn main() -> ExitCode {
 fn run(args: Args) -> anyhow::Result<()> {
     let config: ReplayConfig =
         wsc_node::config_file::load_section(args.config.as_deref(), "replay")?;
+    let method = wsc_node::method::load(args.config.as_deref())?;
     if args.print_config {
-        print!("{}", wsc_node::config_file::to_toml(&config));
+        // The printout is itself a valid run configuration file.
+        #[derive(serde::Serialize)]
+        struct RunFile<'a> {
+            method: wsc_node::method::Method,
+            replay: &'a ReplayConfig,
+        }
+        let file = RunFile {
+            method,
+            replay: &config,
+        };
+        print!("{}", wsc_node::config_file::to_toml(&file));
         return Ok(());
     }
     let task = Task::by_name(&args.task)?;
     let topics = Topics::new(&args.run)?;
     let shutdown = Shutdown::install().context("installing signal handlers")?;
-    let mut replay = Replay::new(task, config)?;
+    let mut replay = Replay::new(task, method, config)?;
+    tracing::info!(%method, task = task.name, "relabelling goals for");
     if replay.restore(&args.state_dir)? {
         let c = replay.counters();
         tracing::info!(

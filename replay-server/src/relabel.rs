@@ -1,16 +1,19 @@
 //! WSC relabelling at sample time (DESIGN section 8, reference section 4.2). Each sampled transition
 //! `(s_t, a_t, s_{t+1})` gets one of three goals:
 //! * with probability `rollout_goal_fraction`, the goal it was collected with;
-//! * with probability `prior_goal_fraction`, a fresh goal from Uniform(z_min, z_max) on I, which is
-//!   `[0, 1]^|I|` in the normalised goal space (the paper's p(Z_I));
-//! * otherwise a future achieved goal of the same episode: `e_I(s_k)` with k uniform in `t+1..=T`
-//!   (rlkit draws among the next-observations from t to the end, which is the same set).
+//! * with probability `prior_goal_fraction`, a fresh goal from the method's prior: for WSC
+//!   Uniform(z_min, z_max) on I, which is `[0, 1]^|I|` in the normalised goal space (the paper's
+//!   p(Z_I)); for RIG the VAE prior N(0, I);
+//! * otherwise a future achieved goal of the same episode: `e_I(s_k)` (RIG: the VAE mean) with k
+//!   uniform in `t+1..=T` (rlkit draws among the next-observations from t to the end, which is the
+//!   same set).
 //!
-//! The reward is recomputed for that goal from the stored achieved latents:
-//! `r = -||e_I(s_{t+1}) - z_g||_2`.
+//! The reward is recomputed for that goal from the stored achieved goals:
+//! `r = -||e_I(s_{t+1}) - z_g||_2` (RIG: the VAE means).
 
 use rand::Rng;
 use wsc_envs::Task;
+use wsc_node::method::{self, Method};
 use wsc_proto::messages::{TransitionBatch, IMAGE_BYTES};
 
 use crate::config::RelabelConfig;
@@ -26,12 +29,14 @@ pub enum GoalSource {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Relabeller {
+    method: Method,
     rollout: f32,
     prior: f32,
 }
 
 impl Relabeller {
-    pub fn new(config: &RelabelConfig, task: &Task) -> Result<Self, String> {
+    pub fn new(config: &RelabelConfig, task: &Task, method: Method) -> Result<Self, String> {
+        method::check(method)?;
         let rollout = config.rollout_goal_fraction;
         let prior = config
             .prior_goal_fraction
@@ -50,7 +55,11 @@ impl Relabeller {
                 rollout + prior
             ));
         }
-        Ok(Self { rollout, prior })
+        Ok(Self {
+            method,
+            rollout,
+            prior,
+        })
     }
 
     /// The future-goal fraction is what the other two leave.
@@ -115,7 +124,9 @@ impl Relabeller {
             let goal_start = out.goals.len();
             match source {
                 GoalSource::Rollout => out.goals.extend_from_slice(&e.goal),
-                GoalSource::Prior => out.goals.extend((0..g).map(|_| rng.gen::<f32>())),
+                GoalSource::Prior => {
+                    method::extend_with_prior_goal(self.method, g, rng, &mut out.goals)
+                }
                 GoalSource::Future => {
                     let k = rng.gen_range(t + 1..=steps);
                     out.goals.extend_from_slice(&e.achieved[k * g..(k + 1) * g]);
@@ -158,7 +169,7 @@ mod tests {
     #[test]
     fn goals_follow_the_fractions_and_rewards_the_stored_latents() {
         let task = Task::by_name("push1").unwrap();
-        let r = Relabeller::new(&RelabelConfig::default(), task).unwrap();
+        let r = Relabeller::new(&RelabelConfig::default(), task, Method::Wsc).unwrap();
         let (rollout, prior, future) = r.fractions();
         assert_eq!((rollout, prior), (0.2, 0.2));
         assert!((future - 0.6).abs() < 1e-6, "{future}");
@@ -210,15 +221,38 @@ mod tests {
     }
 
     #[test]
+    fn rig_prior_goals_come_from_the_vae_prior() {
+        let task = Task::by_name("push1").unwrap();
+        let config = RelabelConfig {
+            rollout_goal_fraction: 0.0,
+            prior_goal_fraction: Some(1.0),
+        };
+        let r = Relabeller::new(&config, task, Method::Rig).unwrap();
+        let mut store = EpisodeStore::new(10_000);
+        for i in 0..5 {
+            store.insert(episode(i, 50)).unwrap();
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let b = r.sample(&store, 2000, false, &mut rng, &mut [0; 3]);
+        let n = b.goals.len() as f32;
+        let mean = b.goals.iter().sum::<f32>() / n;
+        let var = b.goals.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / n;
+        // Uniform[0, 1] would give mean 0.5 and variance 1/12.
+        assert!(mean.abs() < 0.05 && (var - 1.0).abs() < 0.1, "{mean} {var}");
+        let err = Relabeller::new(&config, task, Method::SkewFit).unwrap_err();
+        assert!(err.contains("not implemented"), "{err}");
+    }
+
+    #[test]
     fn task_table_and_bad_fractions() {
         let push3 = Task::by_name("push3").unwrap();
-        let r = Relabeller::new(&RelabelConfig::default(), push3).unwrap();
+        let r = Relabeller::new(&RelabelConfig::default(), push3, Method::Wsc).unwrap();
         assert_eq!(r.fractions().1, push3.goal_fraction());
         let bad = RelabelConfig {
             rollout_goal_fraction: 0.7,
             prior_goal_fraction: Some(0.5),
         };
-        assert!(Relabeller::new(&bad, push3)
+        assert!(Relabeller::new(&bad, push3, Method::Wsc)
             .unwrap_err()
             .contains("add up to"));
     }

@@ -15,6 +15,7 @@ use anyhow::Context;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use wsc_envs::Task;
+use wsc_node::method::Method;
 use wsc_node::shutdown::Shutdown;
 use wsc_node::stats::StatsPublisher;
 use wsc_proto::messages::{Admission, Episode, SampleReply, SampleRequest};
@@ -43,6 +44,7 @@ pub enum Insert {
 
 pub struct Replay {
     task: &'static Task,
+    method: Method,
     config: ReplayConfig,
     store: EpisodeStore,
     limiter: RateLimiter,
@@ -56,11 +58,13 @@ pub struct Replay {
 }
 
 impl Replay {
-    pub fn new(task: &'static Task, config: ReplayConfig) -> anyhow::Result<Self> {
+    pub fn new(task: &'static Task, method: Method, config: ReplayConfig) -> anyhow::Result<Self> {
         let limiter = RateLimiter::new(&config.limiter, config.capacity, task.horizon() as u64)?;
-        let relabeller = Relabeller::new(&config.relabel, task).map_err(anyhow::Error::msg)?;
+        let relabeller =
+            Relabeller::new(&config.relabel, task, method).map_err(anyhow::Error::msg)?;
         Ok(Self {
             task,
+            method,
             store: EpisodeStore::new(config.capacity),
             limiter,
             relabeller,
@@ -94,6 +98,20 @@ impl Replay {
             return Insert::Refused(format!(
                 "episode for task {} from {}, this replay serves {}",
                 e.task, e.actor.id, self.task.name
+            ));
+        }
+        // WSC goals have |I| numbers; RIG goals are VAE means, as long as the observation latents.
+        let goal_dim = if self.method.goals_in_vae_space() {
+            e.latent_dim as usize
+        } else {
+            self.task.interest().len()
+        };
+        if e.goal_dim as usize != goal_dim {
+            self.counters.bad_messages += 1;
+            return Insert::Refused(format!(
+                "episode from {} has goals of {} numbers; a {} run on {} has {goal_dim} (is the \
+                 actor configured with another method?)",
+                e.actor.id, e.goal_dim, self.method, self.task.name
             ));
         }
         if e.chunks != 1 {
@@ -141,6 +159,15 @@ impl Replay {
     }
 
     pub fn sample(&mut self, request: &SampleRequest) -> SampleReply {
+        if request.kind != self.method {
+            return SampleReply::Refused {
+                reason: format!(
+                    "this replay relabels for method {}, the request asks for {}; start the learner \
+                     and the replay with the same run configuration",
+                    self.method, request.kind
+                ),
+            };
+        }
         self.learner_version = self.learner_version.max(request.learner_version);
         let stored = self.store.transitions();
         if let Err(reason) = self.limiter.may_sample(stored, request.batch_size) {
@@ -171,6 +198,7 @@ impl Replay {
         let header = Header {
             protocol_version: PROTOCOL_VERSION,
             task: self.task.name.to_string(),
+            method: self.method,
             capacity: self.config.capacity,
             relabel: self.config.relabel.clone(),
             limiter: self.config.limiter.clone(),
@@ -184,7 +212,9 @@ impl Replay {
 
     /// Restores from `dir` if it holds a checkpoint; returns whether it did.
     pub fn restore(&mut self, dir: &Path) -> Result<bool, checkpoint::CheckpointError> {
-        let Some((header, episodes)) = checkpoint::read(dir, self.task.name, &self.config)? else {
+        let Some((header, episodes)) =
+            checkpoint::read(dir, self.task.name, self.method, &self.config)?
+        else {
             return Ok(false);
         };
         let mut store = EpisodeStore::new(self.config.capacity);
@@ -470,7 +500,7 @@ mod tests {
     fn checkpoint_round_trip_keeps_data_counters_and_sampler() {
         let task = Task::by_name("push1").unwrap();
         let dir = tempfile::tempdir().unwrap();
-        let mut a = Replay::new(task, small()).unwrap();
+        let mut a = Replay::new(task, Method::Wsc, small()).unwrap();
         for i in 0..6 {
             assert!(matches!(a.insert(episode(i, 50)), Insert::Stored { .. }));
         }
@@ -478,7 +508,7 @@ mod tests {
         let (h, e) = a.snapshot();
         checkpoint::write(dir.path(), &h, &e).unwrap();
 
-        let mut b = Replay::new(task, small()).unwrap();
+        let mut b = Replay::new(task, Method::Wsc, small()).unwrap();
         assert!(b.restore(dir.path()).unwrap());
         assert_eq!(b.counters(), a.counters());
         assert_eq!(b.stored_transitions(), 300);
@@ -493,16 +523,19 @@ mod tests {
         // A server with another limiter refuses the checkpoint and says what differs.
         let mut other = small();
         other.limiter.samples_per_insert = 4.0;
-        let mut c = Replay::new(task, other).unwrap();
+        let mut c = Replay::new(task, Method::Wsc, other).unwrap();
         let err = c.restore(dir.path()).unwrap_err().to_string();
         assert!(
             err.contains("different configuration") && err.contains("samples_per_insert"),
             "{err}"
         );
         let door = Task::by_name("door").unwrap();
-        let mut d = Replay::new(door, small()).unwrap();
+        let mut d = Replay::new(door, Method::Wsc, small()).unwrap();
         let err = d.restore(dir.path()).unwrap_err().to_string();
         assert!(err.contains("task push1 vs door"), "{err}");
+        let mut e = Replay::new(task, Method::Rig, small()).unwrap();
+        let err = e.restore(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("method wsc vs rig"), "{err}");
     }
 
     #[test]
@@ -510,7 +543,7 @@ mod tests {
         let task = Task::by_name("push1").unwrap();
         let mut config = small();
         config.max_policy_lag = 10;
-        let mut r = Replay::new(task, config).unwrap();
+        let mut r = Replay::new(task, Method::Wsc, config).unwrap();
         let SampleReply::NotReady { reason, .. } = r.sample(&request(16, 100)) else {
             panic!("nothing is stored yet");
         };
@@ -528,5 +561,34 @@ mod tests {
             r.sample(&request(65, 100)),
             SampleReply::Refused { .. }
         ));
+        let mut rig_request = request(16, 100);
+        rig_request.kind = SampleKind::Rig;
+        let SampleReply::Refused { reason } = r.sample(&rig_request) else {
+            panic!("a RIG request to a WSC replay must be refused");
+        };
+        assert!(
+            reason.contains("method wsc") && reason.contains("asks for rig"),
+            "{reason}"
+        );
+    }
+
+    #[test]
+    fn goals_must_match_the_method() {
+        let task = Task::by_name("push1").unwrap();
+        let mut rig = Replay::new(task, Method::Rig, small()).unwrap();
+        // A WSC-shaped episode: 2 goal numbers, 3 observation latents.
+        let Insert::Refused(reason) = rig.insert(episode(0, 50)) else {
+            panic!("a WSC episode in a RIG replay must be refused");
+        };
+        assert!(
+            reason.contains("2 numbers") && reason.contains("has 3"),
+            "{reason}"
+        );
+        let mut e = episode(1, 50);
+        e.goal_dim = 3;
+        e.goal = vec![0.0; 3];
+        e.achieved = e.observation_latents.clone();
+        assert!(matches!(rig.insert(e), Insert::Stored { .. }));
+        assert_eq!(rig.counters().bad_messages, 1);
     }
 }

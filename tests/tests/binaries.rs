@@ -57,9 +57,28 @@ fn configurations_print_with_their_defaults() {
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
-        text.contains("capacity = 100000") && text.contains("samples_per_insert"),
+        text.contains("method = \"wsc\"")
+            && text.contains("capacity = 100000")
+            && text.contains("[replay.limiter]")
+            && text.contains("samples_per_insert"),
         "{text}"
     );
+    // The printout is a run configuration the server accepts as it is.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("run.toml");
+    std::fs::write(&file, text.replace("capacity = 100000", "capacity = 5000")).unwrap();
+    let out = Command::new(workspace_binary("wsc-replay"))
+        .arg("--config")
+        .arg(&file)
+        .arg("--print-config")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("capacity = 5000"));
     let out = Command::new(workspace_binary("wsc-learner"))
         .args(["--vae", "unused", "--out", "unused", "--print-config"])
         .output()

@@ -52,9 +52,13 @@ struct Run {
 
 impl Run {
     fn new(root: &Path, run: &str) -> Self {
-        let config = root.join("run.toml");
-        std::fs::write(&config, CONFIG).unwrap();
+        Self::with_config(root, run, CONFIG)
+    }
+
+    fn with_config(root: &Path, run: &str, text: &str) -> Self {
         std::fs::create_dir_all(root.join("logs")).unwrap();
+        let config = root.join("run.toml");
+        std::fs::write(&config, text).unwrap();
         Self {
             run: run.to_string(),
             endpoint: format!("tcp/127.0.0.1:{}", free_port()),
@@ -235,6 +239,97 @@ fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     });
     assert!(learner.terminate(EXIT).success());
     assert!(router.terminate(EXIT).success());
+}
+
+/// The RIG baseline through the same binaries: goals are VAE means from the VAE prior, the learner
+/// asks for RIG batches, a WSC-configured actor's episodes are refused, and `wsc eval` scores the
+/// trained policy on goal images.
+#[test]
+fn a_rig_run_trains_on_vae_goals_and_evaluates() {
+    let dir = tempfile::tempdir().unwrap();
+    let p1 = Phase1::make(&dir.path().join("phase1"));
+    let r = Run::with_config(
+        dir.path(),
+        "rigtest",
+        &format!("method = \"rig\"\n{CONFIG}"),
+    );
+    let mut router = r.router();
+    let watch = StatsWatch::connect(&r.endpoint, &r.run);
+    let mut replay = r.replay();
+    let mut learner = r.learner(&p1);
+    // A RIG actor needs no disentangled encoder.
+    let mut args = r.common();
+    args.extend(["--id", "rig-0", "--config", r.config.to_str().unwrap()].map(String::from));
+    args.extend(["--state-dir".into(), r.path("actors")]);
+    args.extend(p1.actor_args().into_iter().skip(2));
+    let mut actor = r.spawn("rig-0", "wsc-actor", &args);
+
+    watch.wait_for("replay/replay", "inserted_transitions", 100.0, STARTUP);
+    watch.wait_for("learner/learner", "updates", 10.0, STARTUP);
+    watch.wait_for("replay/replay", "goal_prior_fraction", 1e-9, STARTUP);
+    watch.wait_for("actor/rig-0", "policy_version", 5.0, STARTUP);
+    assert!(
+        learner.log_text().contains("method=rig"),
+        "{}",
+        learner.log_text()
+    );
+
+    // An actor started with a WSC configuration refuses the RIG policy (another input size) and so
+    // never sends an episode (the replay would drop its 2-number goals too: a unit test shows it).
+    let wsc = Run::with_config(&dir.path().join("wsc"), "rigtest", CONFIG);
+    let mut args = r.common();
+    args.extend(["--id", "wsc-0", "--config", wsc.config.to_str().unwrap()].map(String::from));
+    args.extend(["--state-dir".into(), r.path("actors")]);
+    args.extend(p1.actor_args());
+    let mut wrong = r.spawn("wsc-0", "wsc-actor", &args);
+    watch.wait_for("actor/wsc-0", "bad_messages", 1.0, STARTUP);
+    let log = wrong.log_text();
+    assert!(
+        log.contains("refused policy weights") && log.contains("runs method wsc"),
+        "{log}"
+    );
+    assert_eq!(watch.value("actor/wsc-0", "episodes"), Some(0.0));
+
+    for p in [&mut wrong, &mut actor, &mut learner, &mut replay] {
+        let status = p.terminate(EXIT);
+        assert!(
+            status.success(),
+            "{} exited with {status}:\n{}",
+            p.name,
+            p.log_text()
+        );
+    }
+    assert!(router.terminate(EXIT).success());
+
+    // `wsc eval` reads the method from the run's configuration.
+    let run_json = serde_json::json!({
+        "task": "push1",
+        "disentangle": p1.disentangle,
+        "vae": p1.vae,
+        "goals": p1.goals,
+        "config": "run.toml",
+        "learner": "learner",
+    });
+    std::fs::write(dir.path().join("run.json"), run_json.to_string()).unwrap();
+    let root = dir.path().to_str().unwrap();
+    wsc_tests::wsc(&[
+        "eval",
+        "--run",
+        root,
+        "--goals",
+        "3",
+        "--untrained-reference",
+        "false",
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("eval.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["method"], "rig", "{report}");
+    assert_eq!(report["goals"], 3, "{report}");
+    let d = report["trained"]["final_distance_mean"].as_f64().unwrap();
+    assert!(d.is_finite() && d >= 0.0, "{report}");
+    // No interpretability study in VAE space.
+    assert!(report["interpretability"].is_null(), "{report}");
 }
 
 fn episode(steps: u32) -> Episode {

@@ -77,7 +77,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         },
         ..Default::default()
     };
-    let mut replay = Replay::new(task, config)?;
+    let mut replay = Replay::new(task, wsc_node::method::Method::Wsc, config)?;
     let template = episode(0, 256);
     let fill = (args.capacity / 50) as usize + 1;
     let started = Instant::now();

@@ -83,6 +83,7 @@ struct Scores {
 #[derive(Debug, Serialize)]
 struct Report {
     task: String,
+    method: wsc_node::method::Method,
     goals: usize,
     policy_updates: u64,
     env_steps: u64,
@@ -139,6 +140,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let info = RunInfo::load(&args.run)?;
     let task = Task::by_name(&info.task)?;
     let sac: SacConfig = wsc_node::config_file::load_section(info.config.as_deref(), "sac")?;
+    let method = wsc_node::method::load(info.config.as_deref())?;
     let checkpoint = info.learner.join("checkpoint");
     let state_path = checkpoint.join("state.json");
     let state: serde_json::Value =
@@ -158,7 +160,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
     }
     let mut env = Env::new(task)?;
-    let mut agent = Agent::load(task, &info.disentangle, &info.vae, &sac)?;
+    let mut agent = Agent::load(task, method, Some(&info.disentangle), &info.vae, &sac)?;
     let untrained = if args.untrained_reference {
         tracing::info!("evaluating an untrained policy on {} goals", args.goals);
         let (s, _) = evaluate(
@@ -202,6 +204,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let report = Report {
         task: task.name.to_string(),
+        method,
         goals: args.goals,
         policy_updates: updates,
         env_steps,

@@ -159,7 +159,8 @@ fn line(canvas: &mut [u8], width: usize, a: (f64, f64), b: (f64, f64), color: [u
     }
 }
 
-/// Runs the study for a Push task, writing `interpret.png` into `out_dir`; `None` for other families.
+/// Runs the study for a Push task, writing `interpret.png` into `out_dir`; `None` for other families
+/// and for goal spaces without an interpretable axis per factor (RIG's VAE latents).
 pub fn study(
     env: &mut Env,
     agent: &Agent,
@@ -168,7 +169,10 @@ pub fn study(
     out_dir: &Path,
 ) -> anyhow::Result<Option<Interpretability>> {
     let task = env.task();
-    if !matches!(task.family, Family::Push { .. }) || task.interest().len() != 2 {
+    if !matches!(task.family, Family::Push { .. })
+        || task.interest().len() != 2
+        || agent.method().goals_in_vae_space()
+    {
         return Ok(None);
     }
     let homography = calibrate(env)?;
