@@ -54,13 +54,7 @@ enum Command {
 
 fn main() -> ExitCode {
     wsc_envs::render_threads::prefer_synchronous_rasteriser();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    wsc_node::init_logging();
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,

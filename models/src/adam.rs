@@ -6,11 +6,17 @@ use std::path::Path;
 use tch::{nn::VarStore, Tensor};
 
 /// Adam (Kingma and Ba 2015) over every trainable variable of one VarStore.
+///
+/// The second moment is kept as `v / (1 - beta2)`, which turns its update into `u = beta2 * u + g^2`:
+/// one in-place `mul_` and one `addcmul_` (libtorch's C API has no scaled `addcmul_`). With `lerp_` for
+/// the first moment and the step size folded into the denominator, a step is seven kernels and one
+/// temporary per tensor instead of thirteen and eight; the saved state is the usual `m` and `v`.
 #[derive(Debug)]
 pub struct Adam {
     params: Vec<(String, Tensor)>,
     first: Vec<Tensor>,
-    second: Vec<Tensor>,
+    /// `v / (1 - beta2)`.
+    second_scaled: Vec<Tensor>,
     steps: i64,
     pub lr: f64,
     pub beta1: f64,
@@ -27,11 +33,11 @@ impl Adam {
             .collect();
         params.sort_by(|a, b| a.0.cmp(&b.0));
         let first = params.iter().map(|(_, p)| p.zeros_like()).collect();
-        let second = params.iter().map(|(_, p)| p.zeros_like()).collect();
+        let second_scaled = params.iter().map(|(_, p)| p.zeros_like()).collect();
         Self {
             params,
             first,
-            second,
+            second_scaled,
             steps: 0,
             lr,
             beta1,
@@ -59,20 +65,25 @@ impl Adam {
         let correction1 = 1.0 - self.beta1.powi(t);
         let correction2 = 1.0 - self.beta2.powi(t);
         let step_size = self.lr / correction1;
+        // p -= step * m / (sqrt(v / c2) + eps) is p += m / d with
+        // d = sqrt(u) * (-sqrt((1 - beta2) / c2) / step) - eps / step.
+        let root_scale = -((1.0 - self.beta2) / correction2).sqrt() / step_size;
+        let eps_scaled = -self.eps / step_size;
         tch::no_grad(|| {
             for (i, (_, p)) in self.params.iter_mut().enumerate() {
                 let g = p.grad();
                 if !g.defined() {
                     continue;
                 }
-                let _ = self.first[i]
-                    .g_mul_scalar_(self.beta1)
-                    .g_add_(&(&g * (1.0 - self.beta1)));
-                let _ = self.second[i]
+                let _ = self.first[i].lerp_(&g, 1.0 - self.beta1);
+                let _ = self.second_scaled[i]
                     .g_mul_scalar_(self.beta2)
-                    .g_add_(&(&g * &g * (1.0 - self.beta2)));
-                let denominator = (&self.second[i] / correction2).sqrt() + self.eps;
-                let _ = p.g_sub_(&(&self.first[i] / denominator * step_size));
+                    .addcmul_(&g, &g);
+                let mut denominator = self.second_scaled[i].sqrt();
+                let _ = denominator
+                    .g_mul_scalar_(root_scale)
+                    .g_add_scalar_(eps_scaled);
+                let _ = p.addcdiv_(&self.first[i], &denominator);
             }
         });
     }
@@ -81,9 +92,14 @@ impl Adam {
     pub fn save(&self, path: &Path) -> Result<(), tch::TchError> {
         let steps = Tensor::from_slice(&[self.steps]);
         let mut named: Vec<(String, &Tensor)> = vec![("steps".to_string(), &steps)];
+        let second: Vec<Tensor> = self
+            .second_scaled
+            .iter()
+            .map(|u| u * (1.0 - self.beta2))
+            .collect();
         for (i, (name, _)) in self.params.iter().enumerate() {
             named.push((format!("m.{name}"), &self.first[i]));
-            named.push((format!("v.{name}"), &self.second[i]));
+            named.push((format!("v.{name}"), &second[i]));
         }
         Tensor::write_safetensors(&named, path)
     }
@@ -100,7 +116,9 @@ impl Adam {
         let steps = get("steps")?.int64_value(&[0]);
         tch::no_grad(|| -> Result<(), tch::TchError> {
             for (i, (name, p)) in self.params.iter().enumerate() {
-                for (prefix, target) in [("m", &mut self.first[i]), ("v", &mut self.second[i])] {
+                for (prefix, target) in
+                    [("m", &mut self.first[i]), ("v", &mut self.second_scaled[i])]
+                {
                     let source = get(&format!("{prefix}.{name}"))?;
                     if source.size() != p.size() {
                         return Err(tch::TchError::Shape(format!(
@@ -111,6 +129,7 @@ impl Adam {
                     }
                     target.copy_(source);
                 }
+                let _ = self.second_scaled[i].g_div_scalar_(1.0 - self.beta2);
             }
             Ok(())
         })?;
@@ -175,8 +194,8 @@ mod tests {
         let mut restored = Adam::new(&vs, 0.1, 0.9, 0.999);
         restored.load(&path).unwrap();
         assert_eq!(restored.steps(), 5);
-        assert!(
-            restored.first[0].equal(&adam.first[0]) && restored.second[0].equal(&adam.second[0])
-        );
+        assert!(restored.first[0].equal(&adam.first[0]));
+        let (a, b) = (&restored.second_scaled[0], &adam.second_scaled[0]);
+        assert!(a.allclose(b, 1e-6, 0.0, false), "{a} vs {b}");
     }
 }

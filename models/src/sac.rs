@@ -417,9 +417,14 @@ impl Sac {
         batch.check(self.input_dim, self.action_dim)?;
         let c = self.config.clone();
 
+        // One reparameterised sample of a ~ pi(.|s) serves the temperature and the policy losses: the
+        // policy is not stepped in between, so this is the same estimate as two samples (rlkit also
+        // uses one) at one forward pass less.
+        let sample = self.policy.net.sample(&batch.inputs);
+
         // Temperature.
-        let log_prob = tch::no_grad(|| self.policy.net.sample(&batch.inputs).log_prob);
-        let alpha_loss = -(&self.log_alpha * (log_prob + self.target_entropy())).mean(Kind::Float);
+        let log_prob = sample.log_prob.detach();
+        let alpha_loss = -(&self.log_alpha * (&log_prob + self.target_entropy())).mean(Kind::Float);
         let alpha_loss_value = self.finite("alpha loss", &alpha_loss)?;
         self.alpha_opt.backward_step(&alpha_loss);
         let alpha = self.log_alpha.detach().exp();
@@ -450,15 +455,24 @@ impl Sac {
             self.critic_opts[i].backward_step(&loss);
         }
 
-        // Policy, against the updated critics.
-        let sample = self.policy.net.sample(&batch.inputs);
+        // Policy, against the updated critics. The critics' weights need no gradient here (only the
+        // actions do), so they are frozen for this pass: the backward skips their weight products.
+        for critic in &mut self.critics {
+            critic.vs.freeze();
+        }
         let q_new = self.critics[0]
             .net
             .forward(&batch.inputs, &sample.action)
             .min_other(&self.critics[1].net.forward(&batch.inputs, &sample.action));
         let policy_loss = (&alpha * &sample.log_prob - q_new).mean(Kind::Float);
-        let policy_loss_value = self.finite("policy loss", &policy_loss)?;
-        self.policy_opt.backward_step(&policy_loss);
+        let policy_loss_value = self.finite("policy loss", &policy_loss);
+        if policy_loss_value.is_ok() {
+            self.policy_opt.backward_step(&policy_loss);
+        }
+        for critic in &mut self.critics {
+            critic.vs.unfreeze();
+        }
+        let policy_loss_value = policy_loss_value?;
 
         tch::no_grad(|| {
             for (t, s) in self.targets.iter_mut().zip(&self.critics) {
@@ -473,7 +487,7 @@ impl Sac {
             alpha: alpha.double_value(&[0]),
             alpha_loss: alpha_loss_value,
             mean_q,
-            mean_log_prob: sample.log_prob.mean(Kind::Float).double_value(&[]),
+            mean_log_prob: log_prob.mean(Kind::Float).double_value(&[]),
         })
     }
 

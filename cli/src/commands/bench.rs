@@ -23,6 +23,12 @@ pub enum Bench {
     Replay(super::bench_replay::Args),
     /// Milliseconds per SAC update (batch fetch included), against the same update in PyTorch.
     Sac(super::bench_sac::Args),
+    /// Policy broadcast latency actor-side (encode, publish through a router, decode, install),
+    /// against the bare zenoh transfer of a message of the same size.
+    Weights(super::bench_weights::Args),
+    /// Env steps/s and updates/s of the whole loop (router, replay, learner, N actors) for each
+    /// actor count.
+    E2e(super::bench_e2e::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -243,6 +249,8 @@ pub fn run(bench: Bench) -> anyhow::Result<ExitCode> {
         Bench::Vae(args) => vae(args),
         Bench::Replay(args) => super::bench_replay::run(args),
         Bench::Sac(args) => super::bench_sac::run(args),
+        Bench::Weights(args) => super::bench_weights::run(args),
+        Bench::E2e(args) => super::bench_e2e::run(args),
     }
 }
 

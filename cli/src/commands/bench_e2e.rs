@@ -1,0 +1,317 @@
+//! `wsc bench e2e`: the whole distributed loop on this machine, once per actor count: a `wsc router`,
+//! `wsc-replay`, `wsc-learner` and N `wsc-actor` processes (the binaries next to this one), exactly as
+//! `deploy/compose up` starts them. After the replay's warm-up and a settling time, env steps per
+//! second (transitions the replay received) and updates per second (the learner's counter) are read
+//! from the processes' own stats over a measurement window.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use wsc_node::network::NetworkArgs;
+use wsc_proto::stats::StatsRecord;
+use wsc_proto::topics::Topics;
+use zenoh::Wait;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Phase-1 outputs: a folder with disentangle/, vae/ and data/eval.npz (what `deploy/compose up`
+    /// leaves in runs/phase1/<task>-d<iters>-v<epochs>-b<beta>/).
+    #[arg(long, value_name = "DIR")]
+    phase1: PathBuf,
+    /// Actor counts to measure, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+    actors: Vec<usize>,
+    /// Run configuration for every process [default: deploy/configs/quick.toml, the compose default].
+    #[arg(long, value_name = "FILE", default_value = "deploy/configs/quick.toml")]
+    config: PathBuf,
+    #[arg(long = "env", default_value = "push1")]
+    task: String,
+    /// Seconds to let the loop settle after the learner's first update.
+    #[arg(long, default_value_t = 20.0)]
+    settle_s: f64,
+    /// Measurement window in seconds.
+    #[arg(long, default_value_t = 60.0)]
+    seconds: f64,
+    /// Where each configuration's state and logs go (`<out>/actors-N/`); replaced on each run.
+    #[arg(long, value_name = "DIR", default_value = "runs/bench-e2e")]
+    out: PathBuf,
+}
+
+/// The processes of one configuration; dropping it stops them (SIGTERM, then SIGKILL after 20 s).
+struct Processes(Vec<(String, Child)>);
+
+impl Drop for Processes {
+    fn drop(&mut self) {
+        // Actors first, the router last, as compose does.
+        for (_, child) in self.0.iter_mut().rev() {
+            let _ = Command::new("kill")
+                .args(["-TERM", &child.id().to_string()])
+                .status();
+            let deadline = Instant::now() + Duration::from_secs(20);
+            while child.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+impl Processes {
+    fn spawn(
+        &mut self,
+        name: &str,
+        binary: &Path,
+        args: &[String],
+        logs: &Path,
+    ) -> anyhow::Result<()> {
+        let log = std::fs::File::create(logs.join(format!("{name}.log")))?;
+        let child = Command::new(binary)
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("starting {}", binary.display()))?;
+        self.0.push((name.to_string(), child));
+        Ok(())
+    }
+
+    /// Fails naming the process if any has exited.
+    fn check_alive(&mut self, logs: &Path) -> anyhow::Result<()> {
+        for (name, child) in &mut self.0 {
+            if let Some(status) = child.try_wait()? {
+                bail!(
+                    "{name} exited with {status}; see {}",
+                    logs.join(format!("{name}.log")).display()
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Latest stats record per `<role>/<id>`.
+type Latest = Arc<Mutex<HashMap<String, StatsRecord>>>;
+
+fn value(latest: &Latest, who: &str, key: &str) -> Option<(f64, f64)> {
+    let map = latest.lock().ok()?;
+    let r = map.get(who)?;
+    Some((r.unix_time, *r.values.get(key)?))
+}
+
+struct Measured {
+    env_steps_per_s: f64,
+    updates_per_s: f64,
+    env_steps: f64,
+    updates: f64,
+}
+
+fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measured> {
+    let root = args.out.join(format!("actors-{actors}"));
+    let _ = std::fs::remove_dir_all(&root);
+    let logs = root.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let run = format!("bench-e2e-{actors}");
+    let s = |p: &Path| p.display().to_string();
+    let p1 = &args.phase1;
+    let common = |extra: &[String]| -> Vec<String> {
+        let mut v: Vec<String> = vec![
+            "--run".into(),
+            run.clone(),
+            "--env".into(),
+            args.task.clone(),
+            "--config".into(),
+            s(&args.config),
+            "--connect".into(),
+            endpoint.clone(),
+        ];
+        v.extend_from_slice(extra);
+        v
+    };
+
+    let mut procs = Processes(Vec::new());
+    procs.spawn(
+        "router",
+        &bin.join("wsc"),
+        &["router".into(), "--listen".into(), endpoint.clone()],
+        &logs,
+    )?;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if Instant::now() > deadline {
+            bail!("the router did not listen on {endpoint} within 20 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let session = NetworkArgs::client_of(&endpoint).open("client")?;
+    let latest: Latest = Arc::default();
+    let sink = latest.clone();
+    let _subscriber = session
+        .declare_subscriber(Topics::new(&run)?.all_stats())
+        .callback(move |sample| {
+            if let Ok(r) = StatsRecord::from_json(&sample.payload().to_bytes()) {
+                if let Ok(mut m) = sink.lock() {
+                    m.insert(format!("{}/{}", r.role, r.id), r);
+                }
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribing to stats: {e}"))?;
+
+    procs.spawn(
+        "replay",
+        &bin.join("wsc-replay"),
+        &common(&["--state-dir".into(), s(&root.join("replay"))]),
+        &logs,
+    )?;
+    procs.spawn(
+        "learner",
+        &bin.join("wsc-learner"),
+        &common(&[
+            "--vae".into(),
+            s(&p1.join("vae")),
+            "--out".into(),
+            s(&root.join("learner")),
+        ]),
+        &logs,
+    )?;
+    for i in 0..actors {
+        let id = format!("actor-{i}");
+        procs.spawn(
+            &id,
+            &bin.join("wsc-actor"),
+            &common(&[
+                "--id".into(),
+                id.clone(),
+                "--disentangle".into(),
+                s(&p1.join("disentangle")),
+                "--vae".into(),
+                s(&p1.join("vae")),
+                "--goals".into(),
+                s(&p1.join("data/eval.npz")),
+                "--state-dir".into(),
+                s(&root.join("actors")),
+            ]),
+            &logs,
+        )?;
+    }
+
+    eprintln!(
+        "{actors} actor(s): warming up (the replay's min_size), then {:.0} s settling",
+        args.settle_s
+    );
+    let warm_deadline = Instant::now() + Duration::from_secs(900);
+    while value(&latest, "learner/learner", "updates").is_none_or(|(_, u)| u < 1.0) {
+        procs.check_alive(&logs)?;
+        if Instant::now() > warm_deadline {
+            bail!(
+                "no learner update within 15 minutes; see {}",
+                logs.display()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    std::thread::sleep(Duration::from_secs_f64(args.settle_s));
+    procs.check_alive(&logs)?;
+    let read = || -> anyhow::Result<((f64, f64), (f64, f64))> {
+        Ok((
+            value(&latest, "replay/replay", "inserted_transitions").context("no replay stats")?,
+            value(&latest, "learner/learner", "updates").context("no learner stats")?,
+        ))
+    };
+    let (i0, u0) = read()?;
+    eprintln!("{actors} actor(s): measuring for {:.0} s", args.seconds);
+    std::thread::sleep(Duration::from_secs_f64(args.seconds));
+    procs.check_alive(&logs)?;
+    let (i1, u1) = read()?;
+    let rate = |(t0, v0): (f64, f64), (t1, v1): (f64, f64)| {
+        if t1 > t0 {
+            (v1 - v0) / (t1 - t0)
+        } else {
+            f64::NAN
+        }
+    };
+    drop(procs);
+    wsc_node::network::close(session);
+    Ok(Measured {
+        env_steps_per_s: rate(i0, i1),
+        updates_per_s: rate(u0, u1),
+        env_steps: i1.1 - i0.1,
+        updates: u1.1 - u0.1,
+    })
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if args.actors.is_empty() || args.actors.contains(&0) || args.seconds <= 0.0 {
+        bail!("--actors needs positive counts and --seconds a positive window");
+    }
+    for need in [
+        "disentangle/z_range.json",
+        "vae/model.json",
+        "data/eval.npz",
+    ] {
+        if !args.phase1.join(need).exists() {
+            bail!(
+                "{} is missing: --phase1 must be a folder with disentangle/, vae/ and data/eval.npz \
+                 (deploy/compose up leaves one in runs/phase1/)",
+                args.phase1.join(need).display()
+            );
+        }
+    }
+    if !args.config.exists() {
+        bail!(
+            "cannot read the run configuration {}",
+            args.config.display()
+        );
+    }
+    let exe = std::env::current_exe().context("locating the wsc binary")?;
+    let bin = exe.parent().context("the wsc binary has no folder")?;
+    for b in ["wsc-replay", "wsc-learner", "wsc-actor"] {
+        if !bin.join(b).exists() {
+            bail!(
+                "{} is missing: build with `cargo build --workspace --bins`",
+                bin.join(b).display()
+            );
+        }
+    }
+    let mut rows = Vec::new();
+    for &n in &args.actors {
+        rows.push((n, measure_one(&args, n, bin)?));
+    }
+    println!(
+        "end to end: router + replay + learner + N actors ({}), {} config {}, {:.0} s window after \
+         warm-up and {:.0} s settling",
+        args.task,
+        bin.file_name().map(|b| b.to_string_lossy()).unwrap_or_default(),
+        args.config.display(),
+        args.seconds,
+        args.settle_s
+    );
+    println!(
+        "{:>6} {:>12} {:>12} {:>10} {:>10} {:>16}",
+        "actors", "env steps/s", "updates/s", "env steps", "updates", "env vs first row"
+    );
+    let base = rows
+        .first()
+        .map(|(_, m)| m.env_steps_per_s)
+        .unwrap_or(f64::NAN);
+    for (n, m) in &rows {
+        println!(
+            "{n:>6} {:>12.1} {:>12.1} {:>10.0} {:>10.0} {:>15.2}x",
+            m.env_steps_per_s,
+            m.updates_per_s,
+            m.env_steps,
+            m.updates,
+            m.env_steps_per_s / base
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
