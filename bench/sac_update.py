@@ -1,7 +1,9 @@
 """One SAC update in PyTorch with the networks, batch and optimisers of wsc's learner (models/src/sac.rs):
-tanh-Gaussian policy and twin Q, hidden (400, 300), Adam 1e-3, automatic entropy, Polyak 0.001; the
-update order alpha, critics (clipped double-Q soft target), policy, targets. The batch is built from
-numpy arrays each update (the baseline's "batch fetch"). Prints one JSON line with ms_per_iter.
+tanh-Gaussian policy and twin Q, hidden (400, 300), Adam 1e-3, automatic entropy, Polyak 0.001; rlkit's
+SACTrainer order: one policy sample, the temperature step, every other loss formed with the networks as they
+were (critics against the clipped double-Q soft target), then the policy, critic and target steps. Written
+the way a PyTorch user writes it (concatenated inputs, autograd over every parameter). The batch is built
+from numpy arrays each update (the baseline's "batch fetch"). Prints one JSON line with ms_per_iter.
 """
 
 import argparse
@@ -82,9 +84,8 @@ def main():
         b = {k: torch.from_numpy(v) for k, v in arrays.items()}
         x = torch.cat([b["latents"], b["goals"]], 1)
         x2 = torch.cat([b["next_latents"], b["goals"]], 1)
-        with torch.no_grad():
-            _, log_pi = policy.sample(x)
-        alpha_loss = -(log_alpha * (log_pi + (-a.actions))).mean()
+        act, log_pi = policy.sample(x)
+        alpha_loss = -(log_alpha * (log_pi.detach() + (-a.actions))).mean()
         opt_alpha.zero_grad()
         alpha_loss.backward()
         opt_alpha.step()
@@ -93,17 +94,16 @@ def main():
             a2, log_pi2 = policy.sample(x2)
             q2 = torch.min(targets[0](x2, a2), targets[1](x2, a2)) - alpha * log_pi2
             target = b["rewards"] + 0.99 * q2
-        for c, o in zip(critics, opt_q):
-            loss = ((c(x, b["actions"]) - target) ** 2).mean()
-            o.zero_grad()
-            loss.backward()
-            o.step()
-        act, log_pi = policy.sample(x)
+        q_losses = [((c(x, b["actions"]) - target) ** 2).mean() for c in critics]
         q = torch.min(critics[0](x, act), critics[1](x, act))
         policy_loss = (alpha * log_pi - q).mean()
         opt_pi.zero_grad()
         policy_loss.backward()
         opt_pi.step()
+        for loss, o in zip(q_losses, opt_q):
+            o.zero_grad()
+            loss.backward()
+            o.step()
         with torch.no_grad():
             for t, c in zip(targets, critics):
                 for pt, pc in zip(t.parameters(), c.parameters()):

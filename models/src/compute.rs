@@ -10,10 +10,13 @@ use tch::{Kind, Tensor};
 
 /// Arithmetic of convolutions and dense layers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Precision {
     #[default]
+    #[serde(alias = "F32")]
     F32,
     /// bfloat16 products with fp32 accumulation in oneDNN (AMX on CPUs that have it).
+    #[serde(alias = "Bf16")]
     Bf16,
 }
 

@@ -3,11 +3,12 @@
 //! entropy tuning, and a tanh-squashed Gaussian policy. Every hyperparameter is in [`SacConfig`] with the
 //! paper's value as its default.
 //!
-//! The policy input is `[observation latent, goal]`; the caller concatenates it. The update order is
-//! alpha, then both critics (their target computed without gradients), then the policy against the
-//! critics just updated, then the target networks. rlkit computes the policy loss before stepping the
-//! critics; with separate graphs per step, computing it after is what avoids back-propagating through
-//! weights an optimiser already changed in place.
+//! The policy input is `[observation latent, goal]`; the caller concatenates it. The update follows
+//! rlkit's order (see [`Sac::update`]): the temperature step, then every loss from the networks as they
+//! were, then the policy, critic and target steps.
+//!
+//! `precision = "bf16"` runs the hidden layers' products in bfloat16 (AMX on CPUs that have it) with
+//! fp32 master weights, fp32 output layers, losses and optimiser; `"f32"` (the default) is plain fp32.
 
 use std::path::Path;
 
@@ -16,6 +17,7 @@ use tch::{nn, nn::Module, Device, Kind, Tensor};
 use wsc_proto::messages::Weights;
 
 use crate::adam::Adam;
+use crate::compute::Precision;
 use crate::weights::{self, WeightsError};
 
 /// SAC settings; defaults are the paper's (DESIGN section 8, reference section 4.3).
@@ -36,6 +38,8 @@ pub struct SacConfig {
     /// The policy's log standard deviation is clamped to this range.
     pub log_std_min: f64,
     pub log_std_max: f64,
+    /// Arithmetic of the hidden layers: "f32", or "bf16" (bfloat16 products, fp32 everything else).
+    pub precision: Precision,
 }
 
 impl Default for SacConfig {
@@ -51,6 +55,7 @@ impl Default for SacConfig {
             target_entropy: None,
             log_std_min: -20.0,
             log_std_max: 2.0,
+            precision: Precision::F32,
         }
     }
 }
@@ -141,14 +146,29 @@ fn layer(path: nn::Path, inputs: i64, outputs: i64, init_w: Option<f64>) -> nn::
     )
 }
 
-/// ReLU hidden layers.
+/// ReLU hidden layers. Their activations stay in the compute precision; [`head`] brings them back.
 #[derive(Debug)]
 struct Trunk {
     layers: Vec<nn::Linear>,
+    precision: Precision,
+}
+
+/// An output layer, always in fp32 (Q values and action moments need its resolution).
+fn head(layer: &nn::Linear, hidden: &Tensor) -> Tensor {
+    layer.forward(&hidden.to_kind(Kind::Float))
+}
+
+/// `b + x W^T` in `precision`, the result in `precision`.
+fn affine(precision: Precision, x: &Tensor, weight: &Tensor, bias: Option<&Tensor>) -> Tensor {
+    let w = precision.cast(weight);
+    match bias {
+        Some(b) => precision.cast(b).addmm(&precision.cast(x), &w.tr()),
+        None => precision.cast(x).matmul(&w.tr()),
+    }
 }
 
 impl Trunk {
-    fn new(path: &nn::Path, inputs: i64, hidden: &[i64]) -> Self {
+    fn new(path: &nn::Path, inputs: i64, hidden: &[i64], precision: Precision) -> Self {
         let mut width = inputs;
         let layers = hidden
             .iter()
@@ -159,13 +179,19 @@ impl Trunk {
                 l
             })
             .collect();
-        Self { layers }
+        Self { layers, precision }
     }
 
     fn forward(&self, x: &Tensor) -> Tensor {
-        self.layers
-            .iter()
-            .fold(x.shallow_clone(), |h, l| l.forward(&h).relu())
+        let first = &self.layers[0];
+        self.forward_after_first(affine(self.precision, x, &first.ws, first.bs.as_ref()))
+    }
+
+    /// The trunk from the first layer's pre-activation on.
+    fn forward_after_first(&self, first: Tensor) -> Tensor {
+        self.layers[1..].iter().fold(first.relu(), |h, l| {
+            affine(self.precision, &h, &l.ws, l.bs.as_ref()).relu()
+        })
     }
 }
 
@@ -189,7 +215,7 @@ impl Policy {
     pub const NETWORK: &'static str = "policy";
 
     pub fn new(path: &nn::Path, inputs: i64, actions: i64, config: &SacConfig) -> Self {
-        let trunk = Trunk::new(&(path / "trunk"), inputs, &config.hidden);
+        let trunk = Trunk::new(&(path / "trunk"), inputs, &config.hidden, config.precision);
         let width = *config
             .hidden
             .last()
@@ -203,7 +229,7 @@ impl Policy {
     }
 
     fn distribution(&self, inputs: &Tensor) -> (Tensor, Tensor) {
-        let h = self.trunk.forward(inputs);
+        let h = self.trunk.forward(inputs).to_kind(Kind::Float);
         let log_std = self
             .log_std
             .forward(&h)
@@ -253,14 +279,33 @@ impl Critic {
             .last()
             .expect("validated: hidden is not empty");
         Self {
-            trunk: Trunk::new(&(path / "trunk"), inputs, &config.hidden),
+            trunk: Trunk::new(&(path / "trunk"), inputs, &config.hidden, config.precision),
             out: layer(path / "out", width, 1, Some(3e-3)),
         }
     }
 
+    /// `Q(s, a)` with the first layer's `[s, a] W^T` computed as `s W_s^T + a W_a^T`: the same
+    /// product without the concatenated copy, and when only the actions carry a gradient (the policy
+    /// loss) the backward multiplies through W's action columns instead of all of W.
     fn forward(&self, inputs: &Tensor, actions: &Tensor) -> Tensor {
-        self.out
-            .forward(&self.trunk.forward(&Tensor::cat(&[inputs, actions], 1)))
+        self.finish(&self.state_part(inputs), actions)
+    }
+
+    /// `b + s W_s^T`, the part of the first layer that depends on the states only.
+    fn state_part(&self, inputs: &Tensor) -> Tensor {
+        let first = &self.trunk.layers[0];
+        let w_s = first.ws.narrow(1, 0, inputs.size()[1]);
+        affine(self.trunk.precision, inputs, &w_s, first.bs.as_ref())
+    }
+
+    /// Q from [`Critic::state_part`] and the actions.
+    fn finish(&self, state_part: &Tensor, actions: &Tensor) -> Tensor {
+        let first = &self.trunk.layers[0];
+        let a = actions.size()[1];
+        let w_a = first.ws.narrow(1, first.ws.size()[1] - a, a);
+        let p = self.trunk.precision;
+        let pre = state_part.addmm(&p.cast(actions), &p.cast(&w_a).tr());
+        head(&self.out, &self.trunk.forward_after_first(pre))
     }
 }
 
@@ -411,15 +456,18 @@ impl Sac {
         }
     }
 
-    /// One gradient step on every network. A non-finite batch or loss returns an error before the
-    /// network it would have corrupted is stepped.
+    /// One gradient step on every network, in rlkit's order: every loss is formed with the networks as
+    /// they were at the start of the update (the temperature excepted, which is stepped first and then
+    /// weighs the entropy terms), then the policy and the two critics are stepped. A non-finite batch
+    /// or loss returns an error before the network it would have corrupted is stepped.
+    ///
+    /// Work shared rather than repeated: one policy sample on s serves the temperature and policy
+    /// losses, and each critic's first-layer product of the states, `s W_s^T`, serves both Q(s, a) and
+    /// Q(s, pi(s)); the critics' weights are frozen while the policy loss is formed, so its backward
+    /// computes no weight gradients for them.
     pub fn update(&mut self, batch: &SacBatch) -> Result<UpdateStats, SacError> {
         batch.check(self.input_dim, self.action_dim)?;
         let c = self.config.clone();
-
-        // One reparameterised sample of a ~ pi(.|s) serves the temperature and the policy losses: the
-        // policy is not stepped in between, so this is the same estimate as two samples (rlkit also
-        // uses one) at one forward pass less.
         let sample = self.policy.net.sample(&batch.inputs);
 
         // Temperature.
@@ -429,7 +477,7 @@ impl Sac {
         self.alpha_opt.backward_step(&alpha_loss);
         let alpha = self.log_alpha.detach().exp();
 
-        // Critics, against the clipped double-Q soft target.
+        // Critic losses, against the clipped double-Q soft target.
         let target = tch::no_grad(|| {
             let next = self.policy.net.sample(&batch.next_inputs);
             let q_next = self.targets[0]
@@ -443,36 +491,44 @@ impl Sac {
                 - &alpha * &next.log_prob;
             &batch.rewards * c.reward_scale + q_next * c.discount
         });
-        let mut q_losses = [0.0; 2];
-        let mut mean_q = 0.0;
-        for (i, what) in ["Q1 loss", "Q2 loss"].into_iter().enumerate() {
-            let q = self.critics[i].net.forward(&batch.inputs, &batch.actions);
-            let loss = q.mse_loss(&target, tch::Reduction::Mean);
-            q_losses[i] = self.finite(what, &loss)?;
-            if i == 0 {
-                mean_q = q.mean(Kind::Float).double_value(&[]);
-            }
-            self.critic_opts[i].backward_step(&loss);
-        }
+        let state_parts = self
+            .critics
+            .each_ref()
+            .map(|critic| critic.net.state_part(&batch.inputs));
+        let q_data: Vec<Tensor> = (0..2)
+            .map(|i| self.critics[i].net.finish(&state_parts[i], &batch.actions))
+            .collect();
+        let q_losses: Vec<Tensor> = q_data
+            .iter()
+            .map(|q| q.mse_loss(&target, tch::Reduction::Mean))
+            .collect();
 
-        // Policy, against the updated critics. The critics' weights need no gradient here (only the
-        // actions do), so they are frozen for this pass: the backward skips their weight products.
+        // Policy loss.
         for critic in &mut self.critics {
             critic.vs.freeze();
         }
-        let q_new = self.critics[0]
-            .net
-            .forward(&batch.inputs, &sample.action)
-            .min_other(&self.critics[1].net.forward(&batch.inputs, &sample.action));
-        let policy_loss = (&alpha * &sample.log_prob - q_new).mean(Kind::Float);
-        let policy_loss_value = self.finite("policy loss", &policy_loss);
-        if policy_loss_value.is_ok() {
-            self.policy_opt.backward_step(&policy_loss);
-        }
+        let q_new = (0..2)
+            .map(|i| {
+                self.critics[i]
+                    .net
+                    .finish(&state_parts[i].detach(), &sample.action)
+            })
+            .reduce(|a, b| a.min_other(&b))
+            .expect("two critics");
         for critic in &mut self.critics {
             critic.vs.unfreeze();
         }
-        let policy_loss_value = policy_loss_value?;
+        let policy_loss = (&alpha * &sample.log_prob - q_new).mean(Kind::Float);
+
+        // Steps, each after its loss is known to be finite.
+        let policy_loss_value = self.finite("policy loss", &policy_loss)?;
+        self.policy_opt.backward_step(&policy_loss);
+        let mut q_loss_values = [0.0; 2];
+        for (i, what) in ["Q1 loss", "Q2 loss"].into_iter().enumerate() {
+            q_loss_values[i] = self.finite(what, &q_losses[i])?;
+            self.critic_opts[i].backward_step(&q_losses[i]);
+        }
+        let mean_q = q_data[0].mean(Kind::Float).double_value(&[]);
 
         tch::no_grad(|| {
             for (t, s) in self.targets.iter_mut().zip(&self.critics) {
@@ -481,8 +537,8 @@ impl Sac {
         });
         self.updates += 1;
         Ok(UpdateStats {
-            q1_loss: q_losses[0],
-            q2_loss: q_losses[1],
+            q1_loss: q_loss_values[0],
+            q2_loss: q_loss_values[1],
             policy_loss: policy_loss_value,
             alpha: alpha.double_value(&[0]),
             alpha_loss: alpha_loss_value,
@@ -615,12 +671,22 @@ mod tests {
 
     #[test]
     fn policy_learns_the_action_a_bandit_rewards() {
+        bandit(Precision::F32);
+    }
+
+    #[test]
+    fn policy_learns_the_bandit_with_bf16_products_too() {
+        bandit(Precision::Bf16);
+    }
+
+    fn bandit(precision: Precision) {
         // Reward -(a - 0.5)^2 per dimension, no bootstrapping: the deterministic action must approach
         // 0.5. The reward is scaled so the entropy bonus (alpha starts at 1) does not dominate 400 steps.
         let config = SacConfig {
             hidden: vec![64, 64],
             discount: 0.0,
             reward_scale: 10.0,
+            precision,
             ..Default::default()
         };
         let _serial = serial();
@@ -642,6 +708,24 @@ mod tests {
         // exactly on the optimum.
         assert!((act - 0.5).abs() < 0.2, "mean action {act}");
         assert_eq!(sac.updates(), 400);
+    }
+
+    #[test]
+    fn critic_split_first_layer_is_the_concatenated_product() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let critic = Critic::new(&vs.root(), 5 + 2, &SacConfig::default());
+        let s = Tensor::randn([9, 5], (Kind::Float, Device::Cpu));
+        let a = Tensor::randn([9, 2], (Kind::Float, Device::Cpu)).set_requires_grad(true);
+        let q = critic.forward(&s, &a);
+        let reference = head(
+            &critic.out,
+            &critic.trunk.forward(&Tensor::cat(&[&s, &a], 1)),
+        );
+        assert!(q.allclose(&reference, 1e-5, 1e-5, false));
+        // The gradient with respect to the actions agrees too.
+        let g = Tensor::run_backward(&[q.sum(Kind::Float)], &[&a], true, false);
+        let h = Tensor::run_backward(&[reference.sum(Kind::Float)], &[&a], true, false);
+        assert!(g[0].allclose(&h[0], 1e-5, 1e-5, false));
     }
 
     #[test]

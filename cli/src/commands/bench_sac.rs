@@ -9,6 +9,7 @@ use std::time::Instant;
 use anyhow::bail;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use wsc_models::compute::Precision;
 use wsc_models::sac::{Sac, SacConfig};
 use wsc_proto::messages::{SampleReply, TransitionBatch};
 use wsc_proto::WireMessage;
@@ -33,6 +34,12 @@ pub struct Args {
     /// Skip the PyTorch baseline.
     #[arg(long)]
     no_baseline: bool,
+    /// Also time wsc with `precision = "bf16"` (bfloat16 hidden-layer products).
+    #[arg(long)]
+    bf16: bool,
+    /// Alternate the implementations this many times and report medians (the machine is noisy).
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
 }
 
 /// A push1-shaped reply: 256-d latents, 2-d goals and actions.
@@ -59,55 +66,114 @@ fn reply(n: usize) -> Vec<u8> {
     .encode()
 }
 
-pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    if args.batch == 0 || args.updates == 0 {
-        bail!("--batch and --updates must be at least 1");
-    }
-    let threads = super::set_torch_threads(args.threads);
-    let bytes = reply(args.batch as usize);
-    let mut sac = Sac::new(258, 2, SacConfig::default(), 0)?;
-    let mut update = || -> anyhow::Result<()> {
-        let SampleReply::Batch(b) = SampleReply::decode(&bytes)? else {
+/// Times `updates` updates of wsc's learner in `precision`: ms per update, of which fetching, updating.
+fn time_wsc(bytes: &[u8], precision: Precision, updates: usize) -> anyhow::Result<[f64; 3]> {
+    let config = SacConfig {
+        precision,
+        ..SacConfig::default()
+    };
+    let mut sac = Sac::new(258, 2, config, 0)?;
+    // Returns the seconds spent fetching (decode + tensors) and updating.
+    let mut update = || -> anyhow::Result<(f64, f64)> {
+        let start = Instant::now();
+        let SampleReply::Batch(b) = SampleReply::decode(bytes)? else {
             bail!("the benchmark reply is a batch");
         };
-        sac.update(&wsc_learner::batch::to_tensors(&b))?;
-        Ok(())
+        let tensors = wsc_learner::batch::to_tensors(&b);
+        let fetched = Instant::now();
+        sac.update(&tensors)?;
+        Ok((
+            (fetched - start).as_secs_f64(),
+            fetched.elapsed().as_secs_f64(),
+        ))
     };
     for _ in 0..WARMUP {
         update()?;
     }
-    let start = Instant::now();
-    for _ in 0..args.updates {
-        update()?;
+    let (mut fetch, mut step) = (0.0, 0.0);
+    for _ in 0..updates {
+        let (f, u) = update()?;
+        fetch += f;
+        step += u;
     }
-    let rust_ms = start.elapsed().as_secs_f64() * 1000.0 / args.updates as f64;
+    let per = |s: f64| s * 1000.0 / updates as f64;
+    Ok([per(fetch + step), per(fetch), per(step)])
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if args.batch == 0 || args.updates == 0 || args.rounds == 0 {
+        bail!("--batch, --updates and --rounds must be at least 1");
+    }
+    let threads = super::set_torch_threads(args.threads);
+    let bytes = reply(args.batch as usize);
     println!(
         "SAC update, batch {}, inputs 256 + 2, (400, 300), {threads} threads, {} timed updates",
         args.batch, args.updates
     );
-    println!("{:<34} {:>10}", "implementation", "ms/update");
+    let script_args = [
+        "--iters".to_string(),
+        args.updates.to_string(),
+        "--warmup".into(),
+        WARMUP.to_string(),
+        "--batch".into(),
+        args.batch.to_string(),
+        "--threads".into(),
+        threads.to_string(),
+    ];
+    // Rounds alternate the implementations, so a slow minute of this shared machine hits all of them.
+    let mut precisions = vec![Precision::F32];
+    if args.bf16 {
+        precisions.push(Precision::Bf16);
+    }
+    let mut wsc: Vec<Vec<[f64; 3]>> = vec![Vec::new(); precisions.len()];
+    let mut torch = Vec::new();
+    for round in 0..args.rounds {
+        for (times, &p) in wsc.iter_mut().zip(&precisions) {
+            times.push(time_wsc(&bytes, p, args.updates)?);
+        }
+        if !args.no_baseline {
+            torch.push(super::bench::torch_baseline(
+                args.python.clone(),
+                "sac_update.py",
+                SCRIPT,
+                &script_args,
+            )?);
+        }
+        eprintln!("round {} of {} done", round + 1, args.rounds);
+    }
     println!(
-        "{:<34} {:>10.2}",
-        "wsc (tch, decode + tensors + update)", rust_ms
+        "{:<38} {:>10}  (medians over {} rounds)",
+        "implementation", "ms/update", args.rounds
     );
-    if !args.no_baseline {
-        let script_args = [
-            "--iters".to_string(),
-            args.updates.to_string(),
-            "--warmup".into(),
-            WARMUP.to_string(),
-            "--batch".into(),
-            args.batch.to_string(),
-            "--threads".into(),
-            threads.to_string(),
-        ];
-        let python_ms =
-            super::bench::torch_baseline(args.python, "sac_update.py", SCRIPT, &script_args)?;
+    let mut rows = Vec::new();
+    for (times, p) in wsc.iter().zip(&precisions) {
+        let name = match p {
+            Precision::F32 => "wsc (tch, decode + tensors + update)",
+            Precision::Bf16 => "wsc, precision = \"bf16\"",
+        };
+        let m = |i: usize| median(times.iter().map(|t| t[i]).collect());
         println!(
-            "{:<34} {:>10.2}",
-            "PyTorch from Python (numpy batch)", python_ms
+            "{name:<38} {:>10.2}  (fetch {:.2} + update {:.2})",
+            m(0),
+            m(1),
+            m(2)
         );
-        println!("time ratio (wsc / PyTorch): {:.2}", rust_ms / python_ms);
+        rows.push((name, m(0)));
+    }
+    if !torch.is_empty() {
+        let python_ms = median(torch);
+        println!(
+            "{:<38} {:>10.2}",
+            "PyTorch from Python (numpy batch), f32", python_ms
+        );
+        for (name, ms) in rows {
+            println!("time ratio ({name} / PyTorch): {:.2}", ms / python_ms);
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
