@@ -10,7 +10,8 @@ use tch::{nn::VarStore, Tensor};
 /// The second moment is kept as `v / (1 - beta2)`, which turns its update into `u = beta2 * u + g^2`:
 /// one in-place `mul_` and one `addcmul_` (libtorch's C API has no scaled `addcmul_`). With `lerp_` for
 /// the first moment and the step size folded into the denominator, a step is seven kernels and one
-/// temporary per tensor instead of thirteen and eight; the saved state is the usual `m` and `v`.
+/// temporary per tensor instead of thirteen and eight. The state is saved as it is kept (`u.<name>`), so
+/// a resumed run continues bit for bit; checkpoints that hold the usual `v.<name>` load too.
 #[derive(Debug)]
 pub struct Adam {
     params: Vec<(String, Tensor)>,
@@ -92,44 +93,54 @@ impl Adam {
     pub fn save(&self, path: &Path) -> Result<(), tch::TchError> {
         let steps = Tensor::from_slice(&[self.steps]);
         let mut named: Vec<(String, &Tensor)> = vec![("steps".to_string(), &steps)];
-        let second: Vec<Tensor> = self
-            .second_scaled
-            .iter()
-            .map(|u| u * (1.0 - self.beta2))
-            .collect();
         for (i, (name, _)) in self.params.iter().enumerate() {
             named.push((format!("m.{name}"), &self.first[i]));
-            named.push((format!("v.{name}"), &second[i]));
+            named.push((format!("u.{name}"), &self.second_scaled[i]));
         }
         Tensor::write_safetensors(&named, path)
     }
 
-    /// Restores what [`Adam::save`] wrote; every parameter's moments must be present with their shapes.
+    /// Restores what [`Adam::save`] wrote (or a checkpoint with the unscaled `v.<name>`); every
+    /// parameter's moments must be present with their shapes.
     pub fn load(&mut self, path: &Path) -> Result<(), tch::TchError> {
         let saved: std::collections::HashMap<String, Tensor> =
             Tensor::read_safetensors(path)?.into_iter().collect();
-        let get = |name: &str| {
-            saved.get(name).ok_or_else(|| {
-                tch::TchError::TensorNameNotFound(name.to_string(), path.display().to_string())
-            })
+        let missing = |name: &str| {
+            tch::TchError::TensorNameNotFound(name.to_string(), path.display().to_string())
         };
-        let steps = get("steps")?.int64_value(&[0]);
+        let steps = saved
+            .get("steps")
+            .ok_or_else(|| missing("steps"))?
+            .int64_value(&[0]);
+        let unscale = 1.0 / (1.0 - self.beta2);
         tch::no_grad(|| -> Result<(), tch::TchError> {
             for (i, (name, p)) in self.params.iter().enumerate() {
-                for (prefix, target) in
-                    [("m", &mut self.first[i]), ("v", &mut self.second_scaled[i])]
-                {
-                    let source = get(&format!("{prefix}.{name}"))?;
+                let first = saved
+                    .get(&format!("m.{name}"))
+                    .ok_or_else(|| missing(&format!("m.{name}")))?;
+                let (second, scale) = match saved.get(&format!("u.{name}")) {
+                    Some(u) => (u, None),
+                    None => (
+                        saved
+                            .get(&format!("v.{name}"))
+                            .ok_or_else(|| missing(&format!("u.{name}")))?,
+                        Some(unscale),
+                    ),
+                };
+                for (what, source) in [("m", first), ("u", second)] {
                     if source.size() != p.size() {
                         return Err(tch::TchError::Shape(format!(
-                            "{prefix}.{name}: saved {:?}, network has {:?}",
+                            "{what}.{name}: saved {:?}, network has {:?}",
                             source.size(),
                             p.size()
                         )));
                     }
-                    target.copy_(source);
                 }
-                let _ = self.second_scaled[i].g_div_scalar_(1.0 - self.beta2);
+                self.first[i].copy_(first);
+                self.second_scaled[i].copy_(second);
+                if let Some(k) = scale {
+                    let _ = self.second_scaled[i].g_mul_scalar_(k);
+                }
             }
             Ok(())
         })?;
@@ -195,7 +206,18 @@ mod tests {
         restored.load(&path).unwrap();
         assert_eq!(restored.steps(), 5);
         assert!(restored.first[0].equal(&adam.first[0]));
-        let (a, b) = (&restored.second_scaled[0], &adam.second_scaled[0]);
-        assert!(a.allclose(b, 1e-6, 0.0, false), "{a} vs {b}");
+        assert!(restored.second_scaled[0].equal(&adam.second_scaled[0]));
+        // A checkpoint with the unscaled second moment (the usual v) loads to the same state.
+        let v = &adam.second_scaled[0] * (1.0 - adam.beta2);
+        let steps = Tensor::from_slice(&[5i64]);
+        let legacy = dir.path().join("legacy.safetensors");
+        Tensor::write_safetensors(
+            &[("steps", &steps), ("m.x", &adam.first[0]), ("v.x", &v)],
+            &legacy,
+        )
+        .unwrap();
+        let mut old = Adam::new(&vs, 0.1, 0.9, 0.999);
+        old.load(&legacy).unwrap();
+        assert!(old.second_scaled[0].allclose(&adam.second_scaled[0], 1e-6, 0.0, false));
     }
 }

@@ -520,13 +520,15 @@ impl Sac {
         }
         let policy_loss = (&alpha * &sample.log_prob - q_new).mean(Kind::Float);
 
-        // Steps, each after its loss is known to be finite.
+        // Steps, once every loss is known to be finite.
         let policy_loss_value = self.finite("policy loss", &policy_loss)?;
+        let q_loss_values = [
+            self.finite("Q1 loss", &q_losses[0])?,
+            self.finite("Q2 loss", &q_losses[1])?,
+        ];
         self.policy_opt.backward_step(&policy_loss);
-        let mut q_loss_values = [0.0; 2];
-        for (i, what) in ["Q1 loss", "Q2 loss"].into_iter().enumerate() {
-            q_loss_values[i] = self.finite(what, &q_losses[i])?;
-            self.critic_opts[i].backward_step(&q_losses[i]);
+        for (opt, loss) in self.critic_opts.iter_mut().zip(&q_losses) {
+            opt.backward_step(loss);
         }
         let mean_q = q_data[0].mean(Kind::Float).double_value(&[]);
 
