@@ -136,6 +136,19 @@ impl Run {
     }
 }
 
+/// SIGTERMs each process in turn; each must exit successfully within [`EXIT`].
+fn terminate_cleanly<const N: usize>(processes: [&mut Process; N]) {
+    for p in processes {
+        let status = p.terminate(EXIT);
+        assert!(
+            status.success(),
+            "{} exited with {status}:\n{}",
+            p.name,
+            p.log_text()
+        );
+    }
+}
+
 /// The number in `text` right after the last occurrence of `key` (e.g. "inserted=").
 fn number_after(text: &str, key: &str) -> Option<u64> {
     let rest = &text[text.rfind(key)? + key.len()..];
@@ -207,15 +220,7 @@ fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     watch.wait_for("learner/learner", "updates", updates + 10.0, STARTUP);
 
     // SIGTERM everything: each exits cleanly, in time, leaving its checkpoint.
-    for p in [&mut a0, &mut a1, &mut learner, &mut replay] {
-        let status = p.terminate(EXIT);
-        assert!(
-            status.success(),
-            "{} exited with {status}:\n{}",
-            p.name,
-            p.log_text()
-        );
-    }
+    terminate_cleanly([&mut a0, &mut a1, &mut learner, &mut replay]);
     assert!(Path::new(&r.path("learner/checkpoint/state.json")).exists());
     assert!(Path::new(&r.path("learner/checkpoint/policy.safetensors")).exists());
     assert!(Path::new(&r.path("learner/metrics.jsonl")).exists());
@@ -290,15 +295,7 @@ fn a_rig_run_trains_on_vae_goals_and_evaluates() {
     );
     assert_eq!(watch.value("actor/wsc-0", "episodes"), Some(0.0));
 
-    for p in [&mut wrong, &mut actor, &mut learner, &mut replay] {
-        let status = p.terminate(EXIT);
-        assert!(
-            status.success(),
-            "{} exited with {status}:\n{}",
-            p.name,
-            p.log_text()
-        );
-    }
+    terminate_cleanly([&mut wrong, &mut actor, &mut learner, &mut replay]);
     assert!(router.terminate(EXIT).success());
 
     // `wsc eval` reads the method from the run's configuration.

@@ -115,10 +115,7 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     let _ = std::fs::remove_dir_all(&root);
     let logs = root.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let (port, endpoint) = super::bench::loopback_endpoint()?;
     let run = format!("bench-e2e-{actors}");
     let s = |p: &Path| p.display().to_string();
     let p1 = &args.phase1;
@@ -144,13 +141,7 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
         &["router".into(), "--listen".into(), endpoint.clone()],
         &logs,
     )?;
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        if Instant::now() > deadline {
-            bail!("the router did not listen on {endpoint} within 20 s");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    super::bench::wait_for_router(port)?;
     let session = NetworkArgs::client_of(&endpoint).open("client")?;
     let latest: Latest = Arc::default();
     let sink = latest.clone();

@@ -48,10 +48,7 @@ impl Drop for RouterChild {
 }
 
 fn start_router() -> anyhow::Result<(RouterChild, String)> {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let (port, endpoint) = super::bench::loopback_endpoint()?;
     let exe = std::env::current_exe().context("locating the wsc binary")?;
     let child = Command::new(exe)
         .args(["router", "--listen", &endpoint])
@@ -60,13 +57,7 @@ fn start_router() -> anyhow::Result<(RouterChild, String)> {
         .spawn()
         .context("starting `wsc router`")?;
     let router = RouterChild(child);
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        if Instant::now() > deadline {
-            bail!("the router did not listen on {endpoint} within 20 s");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    super::bench::wait_for_router(port)?;
     Ok((router, endpoint))
 }
 
