@@ -55,6 +55,7 @@ enum Command {
 fn main() -> ExitCode {
     wsc_envs::render_threads::prefer_synchronous_rasteriser();
     wsc_node::init_logging();
+    wsc_models::compute::keep_freed_memory();
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,

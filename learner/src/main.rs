@@ -61,6 +61,7 @@ struct Args {
 
 fn main() -> ExitCode {
     wsc_node::init_logging();
+    wsc_models::compute::keep_freed_memory();
     wsc_node::exit_code("wsc-learner", run(Args::parse()))
 }
 

@@ -44,6 +44,30 @@ impl Precision {
     }
 }
 
+/// Keeps freed memory in the process for reuse instead of handing it back to the kernel.
+///
+/// A training step allocates and frees the same tensors (activations, gradients, temporaries, a few
+/// hundred KiB to a few MiB each) every iteration. glibc serves blocks that large with `mmap` and
+/// unmaps them on `free`, so every step pays page faults and zeroing for memory it just released:
+/// 25% of a batch-256 SAC update in bf16 here (`wsc bench sac`, bench/RESULTS.md). Blocks up to
+/// 32 MiB now come from the heap, and the heap is trimmed only when more than 1 GiB lies free at its
+/// top. Call it once at start-up, before threads exist; it returns whether glibc took both settings
+/// (elsewhere it does nothing and returns false).
+pub fn keep_freed_memory() -> bool {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        // SAFETY: mallopt only changes allocator parameters; called before other threads allocate.
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20) == 1
+                && libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30) == 1
+        }
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    {
+        false
+    }
+}
+
 /// `f` over `images` in batches of 256 along the first dimension, without gradients, concatenated.
 /// Encoding a whole dataset at once would hold every activation of every image.
 pub fn in_batches(images: &Tensor, f: impl Fn(&Tensor) -> Tensor) -> Tensor {

@@ -10,6 +10,7 @@
 //! `precision = "bf16"` runs the hidden layers' products in bfloat16 (AMX on CPUs that have it) with
 //! fp32 master weights, fp32 output layers, losses and optimiser; `"f32"` (the default) is plain fp32.
 
+use std::collections::HashMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -19,6 +20,9 @@ use wsc_proto::messages::Weights;
 use crate::adam::Adam;
 use crate::compute::Precision;
 use crate::weights::{self, WeightsError};
+
+mod critic;
+use critic::TwinCritic;
 
 /// SAC settings; defaults are the paper's (DESIGN section 8, reference section 4.3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -153,11 +157,6 @@ struct Trunk {
     precision: Precision,
 }
 
-/// An output layer, always in fp32 (Q values and action moments need its resolution).
-fn head(layer: &nn::Linear, hidden: &Tensor) -> Tensor {
-    layer.forward(&hidden.to_kind(Kind::Float))
-}
-
 /// `b + x W^T` in `precision`, the result in `precision`.
 fn affine(precision: Precision, x: &Tensor, weight: &Tensor, bias: Option<&Tensor>) -> Tensor {
     let w = precision.cast(weight);
@@ -266,49 +265,6 @@ impl Policy {
     }
 }
 
-#[derive(Debug)]
-struct Critic {
-    trunk: Trunk,
-    out: nn::Linear,
-}
-
-impl Critic {
-    fn new(path: &nn::Path, inputs: i64, config: &SacConfig) -> Self {
-        let width = *config
-            .hidden
-            .last()
-            .expect("validated: hidden is not empty");
-        Self {
-            trunk: Trunk::new(&(path / "trunk"), inputs, &config.hidden, config.precision),
-            out: layer(path / "out", width, 1, Some(3e-3)),
-        }
-    }
-
-    /// `Q(s, a)` with the first layer's `[s, a] W^T` computed as `s W_s^T + a W_a^T`: the same
-    /// product without the concatenated copy, and when only the actions carry a gradient (the policy
-    /// loss) the backward multiplies through W's action columns instead of all of W.
-    fn forward(&self, inputs: &Tensor, actions: &Tensor) -> Tensor {
-        self.finish(&self.state_part(inputs), actions)
-    }
-
-    /// `b + s W_s^T`, the part of the first layer that depends on the states only.
-    fn state_part(&self, inputs: &Tensor) -> Tensor {
-        let first = &self.trunk.layers[0];
-        let w_s = first.ws.narrow(1, 0, inputs.size()[1]);
-        affine(self.trunk.precision, inputs, &w_s, first.bs.as_ref())
-    }
-
-    /// Q from [`Critic::state_part`] and the actions.
-    fn finish(&self, state_part: &Tensor, actions: &Tensor) -> Tensor {
-        let first = &self.trunk.layers[0];
-        let a = actions.size()[1];
-        let w_a = first.ws.narrow(1, first.ws.size()[1] - a, a);
-        let p = self.trunk.precision;
-        let pre = state_part.addmm(&p.cast(actions), &p.cast(&w_a).tr());
-        head(&self.out, &self.trunk.forward_after_first(pre))
-    }
-}
-
 /// One batch in tensors: `inputs` are `[observation latent, goal]` rows.
 pub struct SacBatch {
     pub inputs: Tensor,
@@ -326,19 +282,27 @@ impl SacBatch {
             ("actions", &self.actions, vec![n, action_dim]),
             ("rewards", &self.rewards, vec![n, 1]),
         ];
-        for (what, t, shape) in want {
-            if t.size() != shape {
+        for (what, t, shape) in &want {
+            if t.size() != *shape {
                 return Err(SacError::Batch(format!(
                     "{what} has shape {:?}, expected {shape:?}",
                     t.size()
                 )));
             }
-            let finite = t.isfinite().all().int64_value(&[]) == 1;
-            if !finite {
-                return Err(SacError::Batch(format!("{what} holds NaN or infinity")));
-            }
         }
-        Ok(())
+        // One read-back for the four arrays; which one is bad is looked up only when one is.
+        let finite: Vec<Tensor> = want.iter().map(|(_, t, _)| t.isfinite().all()).collect();
+        let finite = Tensor::stack(&finite, 0);
+        if finite.all().int64_value(&[]) == 1 {
+            return Ok(());
+        }
+        let bad = (0..want.len())
+            .find(|&i| finite.int64_value(&[i as i64]) == 0)
+            .expect("one array is not finite");
+        Err(SacError::Batch(format!(
+            "{} holds NaN or infinity",
+            want[bad].0
+        )))
     }
 }
 
@@ -365,12 +329,15 @@ pub struct Sac {
     input_dim: i64,
     action_dim: i64,
     policy: Net<Policy>,
-    critics: [Net<Critic>; 2],
-    targets: [Net<Critic>; 2],
+    critics: Net<TwinCritic>,
+    targets: Net<TwinCritic>,
+    /// The targets' variables as one buffer laid out like the critic optimiser's (same names, same
+    /// order), so Polyak averaging is one kernel.
+    target_flat: Tensor,
     log_alpha_vs: nn::VarStore,
     log_alpha: Tensor,
     policy_opt: Adam,
-    critic_opts: [Adam; 2],
+    critic_opt: Adam,
     alpha_opt: Adam,
     updates: u64,
 }
@@ -387,32 +354,37 @@ impl Sac {
         let device = Device::Cpu;
         let policy_vs = nn::VarStore::new(device);
         let policy = Policy::new(&policy_vs.root(), input_dim, action_dim, &config);
-        let critic = |i: usize| {
+        let twin = || {
             let vs = nn::VarStore::new(device);
-            let net = Critic::new(
-                &(vs.root() / format!("q{i}")),
-                input_dim + action_dim,
-                &config,
-            );
+            let net = TwinCritic::new(&vs.root(), input_dim + action_dim, &config);
             Net { vs, net }
         };
-        let critics = [critic(1), critic(2)];
-        let mut targets = [critic(1), critic(2)];
-        for (t, c) in targets.iter_mut().zip(&critics) {
-            t.vs.copy(&c.vs).expect("targets mirror their critics");
-            t.vs.freeze();
-        }
+        let critics = twin();
+        let mut targets = twin();
+        targets
+            .vs
+            .copy(&critics.vs)
+            .expect("targets mirror their critics");
+        targets.vs.freeze();
         let log_alpha_vs = nn::VarStore::new(device);
         let log_alpha = log_alpha_vs
             .root()
             .var("log_alpha", &[1], nn::Init::Const(0.0));
         let adam = |vs: &nn::VarStore, lr: f64| Adam::new(vs, lr, 0.9, 0.999);
+        let critic_opt = adam(&critics.vs, config.q_lr);
+        let mut target_variables: Vec<(String, Tensor)> =
+            targets.vs.variables().into_iter().collect();
+        target_variables.sort_by(|a, b| a.0.cmp(&b.0));
+        let target_flat = crate::adam::flatten(&mut target_variables);
+        assert_eq!(
+            target_flat.size(),
+            critic_opt.flat_parameters().size(),
+            "the targets have the critics' variables"
+        );
         Ok(Self {
             policy_opt: adam(&policy_vs, config.policy_lr),
-            critic_opts: [
-                adam(&critics[0].vs, config.q_lr),
-                adam(&critics[1].vs, config.q_lr),
-            ],
+            critic_opt,
+            target_flat,
             alpha_opt: adam(&log_alpha_vs, config.alpha_lr),
             policy: Net {
                 vs: policy_vs,
@@ -462,9 +434,11 @@ impl Sac {
     /// or loss returns an error before the network it would have corrupted is stepped.
     ///
     /// Work shared rather than repeated: one policy sample on s serves the temperature and policy
-    /// losses, and each critic's first-layer product of the states, `s W_s^T`, serves both Q(s, a) and
-    /// Q(s, pi(s)); the critics' weights are frozen while the policy loss is formed, so its backward
-    /// computes no weight gradients for them.
+    /// losses; the critics' weights are cast once and serve every evaluation; each critic's
+    /// first-layer product of the states, `s W_s^T`, serves both Q(s, a) and Q(s, pi(s)); Q(s, pi(s))
+    /// uses the critics' weights detached, so the policy loss forms no weight gradients for them and
+    /// one backward pass over the sum of the three losses gives each network exactly its own loss's
+    /// gradient.
     pub fn update(&mut self, batch: &SacBatch) -> Result<UpdateStats, SacError> {
         batch.check(self.input_dim, self.action_dim)?;
         let c = self.config.clone();
@@ -480,62 +454,58 @@ impl Sac {
         // Critic losses, against the clipped double-Q soft target.
         let target = tch::no_grad(|| {
             let next = self.policy.net.sample(&batch.next_inputs);
-            let q_next = self.targets[0]
+            let q_next = self
+                .targets
                 .net
+                .weights()
                 .forward(&batch.next_inputs, &next.action)
-                .min_other(
-                    &self.targets[1]
-                        .net
-                        .forward(&batch.next_inputs, &next.action),
-                )
+                .amin(0, false)
                 - &alpha * &next.log_prob;
             &batch.rewards * c.reward_scale + q_next * c.discount
         });
-        let state_parts = self
-            .critics
-            .each_ref()
-            .map(|critic| critic.net.state_part(&batch.inputs));
-        let q_data: Vec<Tensor> = (0..2)
-            .map(|i| self.critics[i].net.finish(&state_parts[i], &batch.actions))
-            .collect();
-        let q_losses: Vec<Tensor> = q_data
-            .iter()
-            .map(|q| q.mse_loss(&target, tch::Reduction::Mean))
-            .collect();
+        let weights = self.critics.net.weights();
+        let state_part = weights.state_part(&batch.inputs);
+        let q_data = weights.finish(&state_part, &batch.actions);
+        let q_losses = (&q_data - &target)
+            .square()
+            .mean_dim(&[1i64, 2][..], false, Kind::Float);
 
         // Policy loss.
-        for critic in &mut self.critics {
-            critic.vs.freeze();
-        }
-        let q_new = (0..2)
-            .map(|i| {
-                self.critics[i]
-                    .net
-                    .finish(&state_parts[i].detach(), &sample.action)
-            })
-            .reduce(|a, b| a.min_other(&b))
-            .expect("two critics");
-        for critic in &mut self.critics {
-            critic.vs.unfreeze();
-        }
+        let q_new = weights
+            .detached()
+            .finish(&state_part.detach(), &sample.action)
+            .amin(0, false);
         let policy_loss = (&alpha * &sample.log_prob - q_new).mean(Kind::Float);
 
         // Steps, once every loss is known to be finite.
         let policy_loss_value = self.finite("policy loss", &policy_loss)?;
-        let q_loss_values = [
-            self.finite("Q1 loss", &q_losses[0])?,
-            self.finite("Q2 loss", &q_losses[1])?,
-        ];
-        self.policy_opt.backward_step(&policy_loss);
-        for (opt, loss) in self.critic_opts.iter_mut().zip(&q_losses) {
-            opt.backward_step(loss);
-        }
-        let mean_q = q_data[0].mean(Kind::Float).double_value(&[]);
-
-        tch::no_grad(|| {
-            for (t, s) in self.targets.iter_mut().zip(&self.critics) {
-                polyak(&t.vs, &s.vs, c.tau);
+        let q_loss_values = Vec::<f64>::try_from(&q_losses).expect("two Q losses");
+        for (what, &value) in ["Q1 loss", "Q2 loss"].into_iter().zip(&q_loss_values) {
+            if !value.is_finite() {
+                return Err(SacError::NonFinite {
+                    what,
+                    value,
+                    update: self.updates + 1,
+                });
             }
+        }
+        let total = &policy_loss + q_losses.sum(Kind::Float);
+        let inputs: Vec<&Tensor> = self
+            .policy_opt
+            .parameters()
+            .chain(self.critic_opt.parameters())
+            .collect();
+        let grads = Tensor::run_backward(&[total], &inputs, false, false);
+        let (policy_grads, critic_grads) = grads.split_at(self.policy_opt.parameters().count());
+        self.policy_opt.step(policy_grads);
+        self.critic_opt.step(critic_grads);
+        let mean_q = q_data.select(0, 0).mean(Kind::Float).double_value(&[]);
+
+        // Polyak: target <- target + tau (critic - target), both critics in one kernel.
+        tch::no_grad(|| {
+            let _ = self
+                .target_flat
+                .lerp_(self.critic_opt.flat_parameters(), c.tau);
         });
         self.updates += 1;
         Ok(UpdateStats {
@@ -554,93 +524,119 @@ impl Sac {
         Ok(weights::to_wire(&self.policy.vs, Policy::NETWORK, version)?)
     }
 
-    fn stores(&self) -> [(&'static str, &nn::VarStore); 6] {
+    /// The networks saved as they are (the twin critics are saved per critic, see [`Sac::save`]).
+    fn stores(&self) -> [(&'static str, &nn::VarStore); 2] {
         [
             ("policy", &self.policy.vs),
-            ("q1", &self.critics[0].vs),
-            ("q2", &self.critics[1].vs),
-            ("q1_target", &self.targets[0].vs),
-            ("q2_target", &self.targets[1].vs),
             ("log_alpha", &self.log_alpha_vs),
         ]
     }
 
-    fn optimisers(&mut self) -> [(&'static str, &mut Adam); 4] {
-        let [q1, q2] = &mut self.critic_opts;
-        [
-            ("policy", &mut self.policy_opt),
-            ("q1", q1),
-            ("q2", q2),
-            ("log_alpha", &mut self.alpha_opt),
-        ]
-    }
-
-    /// Writes every network, target, optimiser and the update count into `dir` (which must exist).
+    /// Writes every network, target and optimiser into `dir` (which must exist): one file per network
+    /// and per optimiser, the twin critics as `q1`/`q2`, `q1_target`/`q2_target` and
+    /// `q1.adam`/`q2.adam`, each critic's tensors named as its own network would name them.
     pub fn save(&mut self, dir: &Path) -> Result<(), SacError> {
-        let io = |p: &Path| {
-            let path = p.display().to_string();
-            move |source| SacError::Io { path, source }
+        let write = |file: String, named: &[(String, Tensor)]| {
+            let p = dir.join(file);
+            Tensor::write_safetensors(named, &p).map_err(io_error(&p))
         };
         for (name, vs) in self.stores() {
-            let p = dir.join(format!("{name}.safetensors"));
-            vs.save(&p).map_err(io(&p))?;
+            write(format!("{name}.safetensors"), &sorted_variables(vs))?;
         }
-        for (name, opt) in self.optimisers() {
-            let p = dir.join(format!("{name}.adam.safetensors"));
-            opt.save(&p).map_err(io(&p))?;
+        for (name, opt) in [("policy", &self.policy_opt), ("log_alpha", &self.alpha_opt)] {
+            write(format!("{name}.adam.safetensors"), &opt.state())?;
+        }
+        let twins = [
+            ("", sorted_variables(&self.critics.vs)),
+            ("_target", sorted_variables(&self.targets.vs)),
+            (".adam", self.critic_opt.state()),
+        ];
+        for (suffix, named) in &twins {
+            for critic in [1, 2] {
+                let file = format!("q{critic}{suffix}.safetensors");
+                write(file, &critic::split(named, critic))?;
+            }
         }
         Ok(())
     }
 
     /// Restores what [`Sac::save`] wrote; `updates` comes from the caller's own counters file.
     pub fn load(&mut self, dir: &Path, updates: u64) -> Result<(), SacError> {
-        let io = |p: &Path| {
-            let path = p.display().to_string();
-            move |source| SacError::Io { path, source }
+        let read = |file: String| {
+            let p = dir.join(file);
+            let named = Tensor::read_safetensors(&p).map_err(io_error(&p))?;
+            Ok::<_, SacError>((named.into_iter().collect::<HashMap<_, _>>(), p))
         };
         for (name, vs) in self.stores() {
-            let p = dir.join(format!("{name}.safetensors"));
-            // VarStore::load needs a mutable store; the stores are behind shared references here.
-            load_into(vs, &p).map_err(io(&p))?;
+            let (saved, p) = read(format!("{name}.safetensors"))?;
+            copy_into(vs, &saved, &p).map_err(io_error(&p))?;
         }
-        for (name, opt) in self.optimisers() {
-            let p = dir.join(format!("{name}.adam.safetensors"));
-            opt.load(&p).map_err(io(&p))?;
+        for (name, opt) in [
+            ("policy", &mut self.policy_opt),
+            ("log_alpha", &mut self.alpha_opt),
+        ] {
+            let (saved, p) = read(format!("{name}.adam.safetensors"))?;
+            opt.restore(&saved, &p.display().to_string())
+                .map_err(io_error(&p))?;
         }
+        let read_twin = |suffix: &str, names: &[String]| {
+            let (q1, p1) = read(format!("q1{suffix}.safetensors"))?;
+            let (q2, p2) = read(format!("q2{suffix}.safetensors"))?;
+            let both = format!("{} and {}", p1.display(), p2.display());
+            let joined = critic::join(names, &q1, &q2).map_err(|why| SacError::Io {
+                path: both.clone(),
+                source: tch::TchError::Shape(why),
+            })?;
+            Ok::<_, SacError>((joined, both))
+        };
+        for (suffix, vs) in [("", &self.critics.vs), ("_target", &self.targets.vs)] {
+            let names: Vec<String> = vs.variables().into_keys().collect();
+            let (joined, both) = read_twin(suffix, &names)?;
+            copy_into(vs, &joined, Path::new(&both)).map_err(io_error(Path::new(&both)))?;
+        }
+        let (joined, both) = read_twin(".adam", &self.critic_opt.state_names())?;
+        self.critic_opt
+            .restore(&joined, &both)
+            .map_err(io_error(Path::new(&both)))?;
         self.updates = updates;
         Ok(())
     }
 }
 
+fn io_error(path: &Path) -> impl FnOnce(tch::TchError) -> SacError {
+    let path = path.display().to_string();
+    move |source| SacError::Io { path, source }
+}
+
+/// A store's variables by name, in name order.
+fn sorted_variables(vs: &nn::VarStore) -> Vec<(String, Tensor)> {
+    let mut named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    named
+}
+
 /// Copies saved tensors into the variables of `vs` by name, checking shapes.
-fn load_into(vs: &nn::VarStore, path: &Path) -> Result<(), tch::TchError> {
-    let saved: std::collections::HashMap<String, Tensor> =
-        Tensor::read_safetensors(path)?.into_iter().collect();
+fn copy_into(
+    vs: &nn::VarStore,
+    saved: &HashMap<String, Tensor>,
+    source: &Path,
+) -> Result<(), tch::TchError> {
     tch::no_grad(|| {
         for (name, mut var) in vs.variables() {
-            let source = saved.get(&name).ok_or_else(|| {
-                tch::TchError::TensorNameNotFound(name.clone(), path.display().to_string())
+            let value = saved.get(&name).ok_or_else(|| {
+                tch::TchError::TensorNameNotFound(name.clone(), source.display().to_string())
             })?;
-            if source.size() != var.size() {
+            if value.size() != var.size() {
                 return Err(tch::TchError::Shape(format!(
                     "{name}: saved {:?}, network has {:?}",
-                    source.size(),
+                    value.size(),
                     var.size()
                 )));
             }
-            var.copy_(source);
+            var.copy_(value);
         }
         Ok(())
     })
-}
-
-/// target <- (1 - tau) target + tau source, variable by variable.
-fn polyak(target: &nn::VarStore, source: &nn::VarStore, tau: f64) {
-    let source = source.variables();
-    for (name, mut t) in target.variables() {
-        let s = &source[&name];
-        t.copy_(&(&t * (1.0 - tau) + s * tau));
-    }
 }
 
 #[cfg(test)]
@@ -713,21 +709,32 @@ mod tests {
     }
 
     #[test]
-    fn critic_split_first_layer_is_the_concatenated_product() {
+    fn twin_critics_are_two_plain_mlps_on_the_concatenated_input() {
         let vs = nn::VarStore::new(Device::Cpu);
-        let critic = Critic::new(&vs.root(), 5 + 2, &SacConfig::default());
+        let twin = TwinCritic::new(&vs.root(), 5 + 2, &SacConfig::default());
         let s = Tensor::randn([9, 5], (Kind::Float, Device::Cpu));
         let a = Tensor::randn([9, 2], (Kind::Float, Device::Cpu)).set_requires_grad(true);
-        let q = critic.forward(&s, &a);
-        let reference = head(
-            &critic.out,
-            &critic.trunk.forward(&Tensor::cat(&[&s, &a], 1)),
-        );
-        assert!(q.allclose(&reference, 1e-5, 1e-5, false));
-        // The gradient with respect to the actions agrees too.
-        let g = Tensor::run_backward(&[q.sum(Kind::Float)], &[&a], true, false);
-        let h = Tensor::run_backward(&[reference.sum(Kind::Float)], &[&a], true, false);
-        assert!(g[0].allclose(&h[0], 1e-5, 1e-5, false));
+        let q = twin.weights().forward(&s, &a);
+        assert_eq!(q.size(), [2, 9, 1]);
+        let var = |name: &str| vs.variables()[name].shallow_clone();
+        let x = Tensor::cat(&[&s, &a], 1);
+        for i in 0..2 {
+            let layer = |h: &Tensor, name: &str| {
+                h.linear(
+                    &var(&format!("{name}.weight")).select(0, i),
+                    Some(&var(&format!("{name}.bias")).select(0, i)),
+                )
+            };
+            let h = layer(&x, "trunk.fc0").relu();
+            let h = layer(&h, "trunk.fc1").relu();
+            let reference = layer(&h, "out");
+            let mine = q.select(0, i);
+            assert!(mine.allclose(&reference, 1e-5, 1e-5, false), "Q{}", i + 1);
+            // The gradient with respect to the actions agrees too.
+            let g = Tensor::run_backward(&[mine.sum(Kind::Float)], &[&a], true, false);
+            let h = Tensor::run_backward(&[reference.sum(Kind::Float)], &[&a], true, false);
+            assert!(g[0].allclose(&h[0], 1e-5, 1e-5, false), "dQ{}/da", i + 1);
+        }
     }
 
     #[test]
@@ -780,6 +787,40 @@ mod tests {
             files += 1;
         }
         assert_eq!(files, 10, "6 networks and 4 optimisers");
+        // Each critic is stored as its own network would name it (the layout of checkpoints written
+        // before the critics were twinned, which therefore still load).
+        let keys = |file: &str| -> Vec<String> {
+            let mut k: Vec<String> = Tensor::read_safetensors(dir_a.path().join(file))
+                .unwrap()
+                .into_iter()
+                .map(|(name, _)| name)
+                .collect();
+            k.sort();
+            k
+        };
+        let q2 = [
+            "out.bias",
+            "out.weight",
+            "trunk.fc0.bias",
+            "trunk.fc0.weight",
+            "trunk.fc1.bias",
+            "trunk.fc1.weight",
+        ];
+        assert_eq!(keys("q2_target.safetensors"), q2.map(|n| format!("q2.{n}")));
+        let adam = keys("q2.adam.safetensors");
+        assert!(
+            adam.contains(&"m.q2.trunk.fc0.weight".to_string()),
+            "{adam:?}"
+        );
+        assert!(adam.contains(&"u.q2.out.bias".to_string()), "{adam:?}");
+        assert!(adam.contains(&"steps".to_string()), "{adam:?}");
+        let w = &Tensor::read_safetensors(dir_a.path().join("q1.safetensors")).unwrap();
+        let fc0 = &w
+            .iter()
+            .find(|(n, _)| n == "q1.trunk.fc0.weight")
+            .unwrap()
+            .1;
+        assert_eq!(fc0.size(), [32, 7], "one critic's [out, in] weight");
         assert_eq!(a.alpha(), b.alpha());
         let probe = Tensor::rand([4, 5], (Kind::Float, Device::Cpu));
         assert!(a
@@ -803,5 +844,44 @@ mod tests {
         .err()
         .unwrap();
         assert!(err.to_string().contains("tau"), "{err}");
+    }
+
+    #[test]
+    fn each_target_moves_toward_its_critic_by_tau() {
+        let config = SacConfig {
+            hidden: vec![8],
+            tau: 0.25,
+            ..Default::default()
+        };
+        let _serial = serial();
+        let mut sac = Sac::new(3, 2, config, 0).unwrap();
+        let values = |vs: &nn::VarStore| -> Vec<(String, Tensor)> {
+            let mut v: Vec<(String, Tensor)> = vs
+                .variables()
+                .into_iter()
+                .map(|(k, t)| (k, t.detach().copy()))
+                .collect();
+            v.sort_by(|a, b| a.0.cmp(&b.0));
+            v
+        };
+        let before = values(&sac.targets.vs);
+        sac.update(&batch(16, 3, 2, |a| {
+            a.sum_dim_intlist(1, true, Kind::Float)
+        }))
+        .unwrap();
+        let critic = values(&sac.critics.vs);
+        let target = values(&sac.targets.vs);
+        assert_eq!(critic.len(), 4, "one hidden and one output layer");
+        for (((name, c), (_, t)), (_, t0)) in critic.iter().zip(&target).zip(&before) {
+            let want = t0 * 0.75 + c * 0.25;
+            assert!(t.allclose(&want, 1e-6, 1e-6, false), "{name}");
+            for i in 0..2 {
+                assert!(
+                    !t.select(0, i).equal(&t0.select(0, i)),
+                    "Q{}: {name} did not move",
+                    i + 1
+                );
+            }
+        }
     }
 }

@@ -3,6 +3,7 @@
 //! * [`messages`]: the versioned message types (episodes, sample requests and replies, weights).
 //! * [`stats`]: the JSON stats record every process publishes for `wsc monitor`.
 //! * [`topics`]: builders for the zenoh keys under `wsc/<run>/`.
+//! * [`f32_bytes`]: float arrays as one byte string (a memcpy-like loop instead of a call per value).
 //! * [`codec`]: the framing (magic, protocol version, message kind) and bounded bincode decoding.
 //!
 //! This crate does no I/O and knows nothing of zenoh, torch or MuJoCo, so every process and every test
@@ -22,6 +23,7 @@
 //! ```
 
 pub mod codec;
+pub mod f32_bytes;
 pub mod messages;
 pub mod stats;
 pub mod topics;

@@ -50,14 +50,19 @@ pub struct Episode {
     #[serde(with = "serde_bytes")]
     pub frames: Vec<u8>,
     /// `steps x action_dim`.
+    #[serde(with = "crate::f32_bytes")]
     pub actions: Vec<f32>,
     /// The goal the policy was conditioned on, normalised to the goal box.
+    #[serde(with = "crate::f32_bytes")]
     pub goal: Vec<f32>,
     /// `(steps + 1) x goal_dim`: e_I(s_t), normalised.
+    #[serde(with = "crate::f32_bytes")]
     pub achieved: Vec<f32>,
     /// `(steps + 1) x latent_dim`: the observation encoder's mean of each frame, as the policy saw it.
+    #[serde(with = "crate::f32_bytes")]
     pub observation_latents: Vec<f32>,
     /// `(steps + 1) x factor_dim`: true raw factor values (for evaluation only; never a policy input).
+    #[serde(with = "crate::f32_bytes")]
     pub factors: Vec<f32>,
 }
 
@@ -195,13 +200,18 @@ pub struct TransitionBatch {
     #[serde(with = "serde_bytes")]
     pub next_observations: Vec<u8>,
     /// `batch_size x latent_dim` each: the observation encoder's means.
+    #[serde(with = "crate::f32_bytes")]
     pub observation_latents: Vec<f32>,
+    #[serde(with = "crate::f32_bytes")]
     pub next_observation_latents: Vec<f32>,
     /// `batch_size x action_dim`.
+    #[serde(with = "crate::f32_bytes")]
     pub actions: Vec<f32>,
     /// `batch_size x goal_dim`: the (possibly relabelled) goals.
+    #[serde(with = "crate::f32_bytes")]
     pub goals: Vec<f32>,
     /// `batch_size`: rewards recomputed for the relabelled goals.
+    #[serde(with = "crate::f32_bytes")]
     pub rewards: Vec<f32>,
     /// Oldest policy version that contributed a transition (for staleness stats).
     pub oldest_policy_version: u64,
@@ -278,6 +288,7 @@ impl WireMessage for Admission {
 pub struct NamedTensor {
     pub name: String,
     pub shape: Vec<u32>,
+    #[serde(with = "crate::f32_bytes")]
     pub data: Vec<f32>,
 }
 
