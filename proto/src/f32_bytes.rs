@@ -3,17 +3,23 @@
 //! bincode writes a `Vec<f32>` element by element through serde, and reads it back the same way: a
 //! function call per number. A batch of 1024 transitions carries about half a million of them, and
 //! decoding it that way took 3.6 ms of every 36 ms learner update at batch 1024 (`wsc bench sac`).
-//! As one byte string both directions are a single tight loop over a slice. On the wire it is a
-//! `u64` byte count followed by the values' bytes, 4 per value.
+//! As one byte string both directions are a memory copy (on little-endian machines; elsewhere a loop
+//! over the values). On the wire it is a `u64` byte count followed by the values' bytes, 4 per value.
 
 use serde::{de, Deserializer, Serializer};
 
 pub fn serialize<S: Serializer>(values: &[f32], serializer: S) -> Result<S::Ok, S::Error> {
-    let mut bytes = Vec::with_capacity(values.len() * 4);
-    for v in values {
-        bytes.extend_from_slice(&v.to_le_bytes());
+    if cfg!(target_endian = "little") {
+        // SAFETY: u8 has alignment 1 and every f32 is 4 initialised bytes, so the slice's memory
+        // read as bytes is valid for its whole length; on little-endian targets those bytes are the
+        // values' little-endian encoding. The borrow keeps `values` alive for the call.
+        let bytes =
+            unsafe { std::slice::from_raw_parts(values.as_ptr().cast::<u8>(), values.len() * 4) };
+        serializer.serialize_bytes(bytes)
+    } else {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        serializer.serialize_bytes(&bytes)
     }
-    serializer.serialize_bytes(&bytes)
 }
 
 pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<Vec<f32>, D::Error> {
@@ -36,10 +42,25 @@ impl<'de> de::Visitor<'de> for F32Visitor {
                 bytes.len()
             )));
         }
-        Ok(bytes
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect())
+        let n = bytes.len() / 4;
+        if cfg!(target_endian = "little") {
+            let mut values = vec![0f32; n];
+            // SAFETY: `values` owns 4n initialised bytes, `bytes` holds 4n, the two do not overlap,
+            // and any bit pattern is a valid f32; little-endian bytes are the in-memory layout here.
+            unsafe {
+                std::ptr::copy_nonoverlapping(
+                    bytes.as_ptr(),
+                    values.as_mut_ptr().cast::<u8>(),
+                    bytes.len(),
+                );
+            }
+            Ok(values)
+        } else {
+            Ok(bytes
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect())
+        }
     }
 
     fn visit_byte_buf<E: de::Error>(self, bytes: Vec<u8>) -> Result<Vec<f32>, E> {
