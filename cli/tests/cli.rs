@@ -393,7 +393,8 @@ print("ok", len(names))
     );
     assert!(report.contains("ok 4"), "{report}");
 
-    // Resuming to a larger budget continues from the checkpoint.
+    // Resuming to a larger budget continues from the checkpoint (here in bf16, which the fp32
+    // master weights allow).
     let o = wsc(&[
         "disentangle",
         "--data",
@@ -407,8 +408,10 @@ print("ok", len(names))
         "--threads",
         "1",
         "--resume",
+        "--bf16",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("precision=Bf16"), "{}", stderr(&o));
     let lines = std::fs::read_to_string(model.join("metrics.jsonl")).unwrap();
     assert_eq!(lines.lines().count(), 3, "{lines}");
 }

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
+use wsc_models::compute::Precision;
 use wsc_models::disentangle::{
     self, DisentangleConfig, EvalRecord, Event, ImagesWithFactors, RankLabels,
 };
@@ -37,6 +38,11 @@ pub struct Args {
     /// Torch intra-op threads [default: all cores].
     #[arg(long)]
     threads: Option<i32>,
+    /// Convolutions and products in bfloat16 (AMX on CPUs that have it; fp32 master weights,
+    /// BatchNorm, losses and Adam): about 0.7x the fp32 iteration time here (bench/RESULTS.md), its
+    /// effect on the Pearson numbers in results/representation.md. The saved encoder is fp32 either way.
+    #[arg(long)]
+    bf16: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -60,7 +66,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         checkpoint_every: args.checkpoint_every,
         factor_names: train.factor_names.clone(),
         interest: train.interest.clone(),
-        model: RankPairingConfig::default(),
+        model: RankPairingConfig {
+            precision: if args.bf16 {
+                Precision::Bf16
+            } else {
+                Precision::F32
+            },
+            ..RankPairingConfig::default()
+        },
     };
     let bar = ProgressBar::new(args.iters).with_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} it ({per_sec}, eta {eta}) {msg}")
@@ -73,6 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         factors = train.factor_count(),
         iters = args.iters,
         threads,
+        precision = ?config.model.precision,
         "training the rank-pairing model"
     );
     let mut records: Vec<EvalRecord> = if args.resume {
