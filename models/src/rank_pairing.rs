@@ -52,16 +52,15 @@ trait LeakyRelu {
 }
 
 impl LeakyRelu for Tensor {
-    /// tch's `leaky_relu` fixes the slope at 0.01. With `l = leaky_relu_0.01(x)`, the leaky ReLU of
-    /// slope s is `x + a (l - x)` with `a = (1 - s) / 0.99` (x for x > 0, s x below): one `lerp`
-    /// after the native kernel, both vectorised, forward and backward. Measured in PyTorch on a
-    /// 128 x 64 x 24 x 24 activation, forward + backward: 9.0 ms, against 16 to 20 ms for PReLU at a
-    /// fixed slope (whose backward is a scalar loop that also forms the slope's gradient) and 4.3 ms
-    /// for the native kernel at slope 0.2 that tch does not expose. Agrees with the exact function to
-    /// 1.2e-7 and has the same gradient.
+    /// tch exposes the native leaky ReLU only at slope 0.01, but its backward kernel with the input as
+    /// the incoming gradient, `x * (x > 0 ? 1 : s)`, is the leaky ReLU of slope s exactly, and autograd
+    /// differentiates it as the same kernel again (plus a zero term for the mask). Measured in PyTorch on
+    /// a channels-last 128 x 64 x 24 x 24 activation, forward + backward: 6.1 ms, against 4.4 ms for the
+    /// native kernel at slope 0.2, 11.5 ms for the native 0.01 kernel followed by a `lerp`, and 16 to
+    /// 20 ms for PReLU at a fixed slope (whose backward is a scalar loop that also forms the slope's
+    /// gradient).
     fn leaky_relu_with_slope(&self, slope: f64) -> Tensor {
-        const NATIVE_SLOPE: f64 = 0.01;
-        self.lerp(&self.leaky_relu(), (1.0 - slope) / (1.0 - NATIVE_SLOPE))
+        self.leaky_relu_backward(self, slope, false)
     }
 }
 
