@@ -11,8 +11,8 @@ use tch::{nn::VarStore, Kind, Tensor};
 ///
 /// The variables are moved into one flat buffer (each stays a tensor of its own shape, now a view of
 /// that buffer), and so are both moments: a step is seven kernels over the whole network instead of
-/// seven per tensor, which is most of an update's cost for small networks where libtorch's per-call
-/// overhead outweighs the arithmetic. Gradients come from `autograd::grad` restricted to these
+/// seven per tensor, and a target network laid out alike is averaged in one. Gradients come from
+/// `autograd::grad` restricted to these
 /// variables (nothing accumulates into `.grad`, so there is nothing to zero) and are concatenated
 /// into one buffer.
 ///
@@ -232,8 +232,9 @@ impl Adam {
     }
 }
 
-/// Variables start on 64-byte boundaries in the flat buffer: the matrix kernels run measurably slower
-/// on weights that do not (batch-256 SAC update: 17.5 ms against 12.3 with unaligned views).
+/// Variables start on 64-byte boundaries in the flat buffer, as each would on its own allocation, so
+/// the matrix kernels see weights aligned for their vector loads; the gaps cost at most 60 bytes per
+/// variable.
 const ALIGN: i64 = 16;
 
 /// Where each variable starts in the flat buffer, and the buffer's length (gaps hold zeros).

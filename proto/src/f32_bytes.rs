@@ -2,7 +2,8 @@
 //!
 //! bincode writes a `Vec<f32>` element by element through serde, and reads it back the same way: a
 //! function call per number. A batch of 1024 transitions carries about half a million of them, and
-//! decoding it that way took 3.6 ms of every 36 ms learner update at batch 1024 (`wsc bench sac`).
+//! the learner's batch fetch (decoding plus building tensors) took 3.5 ms of a 38 ms update at batch
+//! 1024 that way, and 1.1 ms as byte strings (`wsc bench sac`, bench/RESULTS.md).
 //! As one byte string both directions are a memory copy (on little-endian machines; elsewhere a loop
 //! over the values). On the wire it is a `u64` byte count followed by the values' bytes, 4 per value.
 
