@@ -372,10 +372,7 @@ impl Sac {
             .var("log_alpha", &[1], nn::Init::Const(0.0));
         let adam = |vs: &nn::VarStore, lr: f64| Adam::new(vs, lr, 0.9, 0.999);
         let critic_opt = adam(&critics.vs, config.q_lr);
-        let mut target_variables: Vec<(String, Tensor)> =
-            targets.vs.variables().into_iter().collect();
-        target_variables.sort_by(|a, b| a.0.cmp(&b.0));
-        let target_flat = crate::adam::flatten(&mut target_variables);
+        let target_flat = crate::adam::flatten(&mut sorted_variables(&targets.vs));
         assert_eq!(
             target_flat.size(),
             critic_opt.flat_parameters().size(),
