@@ -4,7 +4,8 @@
 //! libtorch's convolutions recognise and route to oneDNN's channels-last kernels. tch's autocast is
 //! CUDA-only, so bf16 is done by hand the way CPU autocast does it: convolutions and matrix products take
 //! bf16 copies of their inputs and weights (gradients still reach the fp32 master weights through the
-//! casts), and everything else (activations, BatchNorm, losses, the optimiser) stays fp32.
+//! casts), the activations between stacked convolutions stay bf16, and everything else (dense-layer
+//! outputs, BatchNorm, losses, the optimiser) is fp32.
 
 use tch::{Kind, Tensor};
 

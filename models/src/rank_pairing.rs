@@ -38,10 +38,13 @@ fn conv_stack(path: &nn::Path, channels: [i64; 4]) -> Vec<SnConv> {
         .collect()
 }
 
+/// The conv stack, flattened. In bf16 the activations between the convolutions stay bf16 (as CPU
+/// autocast keeps them): casting every conv output to fp32 and back cost two passes over each
+/// activation and its gradient, and the leaky ReLUs ran on twice the bytes.
 fn run_convs(convs: &[SnConv], x: &Tensor, train: bool, precision: Precision) -> Tensor {
     convs
         .iter()
-        .fold(channels_last(x), |h, c| {
+        .fold(precision.cast(&channels_last(x)), |h, c| {
             c.forward(&h, train, precision).leaky_relu_with_slope(LEAK)
         })
         .flatten(1, -1)
@@ -54,13 +57,15 @@ trait LeakyRelu {
 impl LeakyRelu for Tensor {
     /// tch exposes the native leaky ReLU only at slope 0.01, but its backward kernel with the input as
     /// the incoming gradient, `x * (x > 0 ? 1 : s)`, is the leaky ReLU of slope s exactly, and autograd
-    /// differentiates it as the same kernel again (plus a zero term for the mask). Measured in PyTorch on
+    /// differentiates it as the same kernel again. The mask argument is detached: autograd would
+    /// otherwise add a zero gradient for it (a fill and an add over every activation). Measured in PyTorch on
     /// a channels-last 128 x 64 x 24 x 24 activation, forward + backward: 6.1 ms, against 4.4 ms for the
     /// native kernel at slope 0.2, 11.5 ms for the native 0.01 kernel followed by a `lerp`, and 16 to
     /// 20 ms for PReLU at a fixed slope (whose backward is a scalar loop that also forms the slope's
     /// gradient).
     fn leaky_relu_with_slope(&self, slope: f64) -> Tensor {
-        self.leaky_relu_backward(self, slope, false)
+        // tch puts the kernel's `self` (the mask input) first and `grad_output` second.
+        self.detach().leaky_relu_backward(self, slope, false)
     }
 }
 
@@ -205,7 +210,9 @@ impl Generator {
         }
     }
 
-    /// A transposed convolution (channels-last, in this generator's precision, result fp32).
+    /// A transposed convolution (channels-last, in this generator's precision, result fp32). The bias is
+    /// added in fp32 after the cast: oneDNN's bf16 transposed convolution computes the bias gradient with
+    /// its scalar reference kernel (1% of a bf16 iteration in `perf`).
     fn deconv(
         &self,
         x: &Tensor,
@@ -215,17 +222,16 @@ impl Generator {
     ) -> Tensor {
         let p = self.precision;
         let weight = p.cast(&channels_last(&layer.0));
-        let bias = p.cast(&layer.1);
         let out = p.cast(x).conv_transpose2d(
             &weight,
-            Some(&bias),
+            None::<Tensor>,
             [stride, stride],
             [1, 1],
             [output_padding, output_padding],
             1,
             [1, 1],
         );
-        p.uncast(out)
+        p.uncast(out) + layer.1.view([1, -1, 1, 1])
     }
 
     /// Images in [0, 1], NCHW 3 x 48 x 48.
@@ -534,6 +540,53 @@ mod tests {
             + 128 * 8
             + 8;
         assert_eq!(params(&model.encoder_vs), encoder);
+    }
+
+    #[test]
+    fn bf16_gradients_follow_the_fp32_ones() {
+        // Same weights in both precisions (same seed); the bf16 pass keeps bf16 activations between the
+        // convolutions, so this checks that gradients still reach every layer through them.
+        let model = |precision| {
+            tch::manual_seed(3);
+            RankPairing::new(
+                2,
+                &[0, 1],
+                RankPairingConfig {
+                    precision,
+                    ..Default::default()
+                },
+                Device::Cpu,
+            )
+        };
+        let (exact, approx) = (model(Precision::F32), model(Precision::Bf16));
+        tch::manual_seed(4);
+        let a = Tensor::rand([6, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let b = Tensor::rand([6, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let y =
+            Tensor::from_slice(&[1f32, 0., 0., 1., 1., 1., 0., 0., 1., 0., 0., 1.]).view([6, 2]);
+        let grads = |m: &RankPairing| {
+            let vars = m.discriminator_vs.variables();
+            let mut names: Vec<_> = vars.keys().filter(|n| !n.contains("sn_")).collect();
+            names.sort();
+            let vars: Vec<_> = names.iter().map(|n| &vars[*n]).collect();
+            // A training forward: one power iteration from the stored (random) vectors gives a sigma
+            // estimate that both precisions share.
+            let loss = m
+                .discriminator
+                .logit(&a, &b, &y, true)
+                .square()
+                .sum(Kind::Float);
+            Tensor::run_backward(&[loss], &vars, false, false)
+        };
+        for (g32, g16) in grads(&exact).iter().zip(&grads(&approx)) {
+            let cosine = (g32 * g16).sum(Kind::Float) / (g32.norm() * g16.norm());
+            let cosine = cosine.double_value(&[]);
+            assert!(
+                cosine > 0.98,
+                "cosine {cosine} for a gradient of shape {:?}",
+                g32.size()
+            );
+        }
     }
 
     #[test]

@@ -54,18 +54,22 @@ impl SpectralWeight {
     /// `W / sigma`. With `train`, first one power iteration updates the stored `u` and `v`.
     pub fn normalised(&self, train: bool) -> Tensor {
         let matrix = self.weight.flatten(1, -1);
-        if train {
+        // The graph must not hold the stored u and v: they change in place at the next training forward,
+        // which may come before this graph's backward pass (the discriminator sees two batches per step).
+        // Training uses this iteration's fresh vectors, evaluation copies of the stored ones.
+        let (u, v) = if train {
             tch::no_grad(|| {
                 let v = l2_normalise(&matrix.tr().mv(&self.u));
                 let u = l2_normalise(&matrix.mv(&v));
                 self.v.shallow_clone().copy_(&v);
                 self.u.shallow_clone().copy_(&u);
-            });
-        }
+                (u, v)
+            })
+        } else {
+            (self.u.copy(), self.v.copy())
+        };
         // The gradient flows through W in both numerator and sigma, as in the reference implementations.
-        // Copies of u and v enter the graph: the stored ones change in place at the next training forward,
-        // which may come before this graph's backward pass (the discriminator sees two batches per step).
-        let sigma = self.u.copy().dot(&matrix.mv(&self.v.copy()));
+        let sigma = u.dot(&matrix.mv(&v));
         &self.weight / sigma
     }
 }
@@ -115,16 +119,15 @@ impl SnConv {
         Self { weight, bias }
     }
 
-    /// `x` should be channels-last (see [`channels_last`]); so is the output.
+    /// `x` should be channels-last (see [`channels_last`]); so is the output, which stays in the
+    /// layer's precision so that a stack of convolutions casts only its input and its result.
     pub fn forward(&self, x: &Tensor, train: bool, precision: Precision) -> Tensor {
         let weight = precision.cast(&channels_last(&self.weight.normalised(train)));
         let bias = precision.cast(&self.bias);
         // For k = 4, s = 2 and an even input, SAME pads one pixel on each side.
-        precision.uncast(
-            precision
-                .cast(x)
-                .conv2d(&weight, Some(&bias), [2, 2], [1, 1], [1, 1], 1),
-        )
+        precision
+            .cast(x)
+            .conv2d(&weight, Some(&bias), [2, 2], [1, 1], [1, 1], 1)
     }
 }
 
