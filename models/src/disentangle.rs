@@ -88,6 +88,48 @@ pub struct RankLabels<'a> {
     pub labelled: &'a [bool],
 }
 
+/// The fixed labelled pairs as tensors, from which every iteration draws its batch.
+#[derive(Debug)]
+pub struct LabelledPairs<'a> {
+    images: Tensor,
+    pairs: &'a [[usize; 2]],
+    /// N x (labelled factors), 0/1 as float.
+    labels: Tensor,
+}
+
+impl<'a> LabelledPairs<'a> {
+    /// `images` as [`images_to_tensor`] makes them, indexed by `labels.pairs`.
+    pub fn new(images: &Tensor, labels: &RankLabels<'a>) -> Self {
+        let k = labels.labelled.len();
+        let labelled: Vec<usize> = (0..k).filter(|&i| labels.labelled[i]).collect();
+        let rows: Vec<f32> = labels
+            .labels
+            .chunks_exact(k)
+            .flat_map(|row| labelled.iter().map(|&j| f32::from(row[j])))
+            .collect();
+        Self {
+            images: images.shallow_clone(),
+            pairs: labels.pairs,
+            labels: Tensor::from_slice(&rows)
+                .view([labels.pairs.len() as i64, labelled.len() as i64]),
+        }
+    }
+
+    /// `batch` pairs drawn uniformly with replacement: (first images, second images, their labels).
+    pub fn draw(&self, sampler: &mut ChaCha8Rng, batch: i64) -> (Tensor, Tensor, Tensor) {
+        let picks: Vec<usize> = (0..batch)
+            .map(|_| sampler.gen_range(0..self.pairs.len()))
+            .collect();
+        let side = |s: usize| -> Tensor {
+            let idx: Vec<i64> = picks.iter().map(|&p| self.pairs[p][s] as i64).collect();
+            self.images.index_select(0, &Tensor::from_slice(&idx))
+        };
+        let picked: Vec<i64> = picks.iter().map(|&p| p as i64).collect();
+        let y = self.labels.index_select(0, &Tensor::from_slice(&picked));
+        (side(0), side(1), y)
+    }
+}
+
 /// How long and how to train.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DisentangleConfig {
@@ -173,13 +215,7 @@ pub fn train(
     let mut model = RankPairing::new(k, &labelled, config.model.clone(), device);
     let train_images = images_to_tensor(train.images, device);
     let eval_images = images_to_tensor(eval.images, device);
-    let label_rows: Vec<f32> = labels
-        .labels
-        .chunks_exact(k)
-        .flat_map(|row| labelled.iter().map(move |&j| f32::from(row[j])))
-        .collect();
-    let label_tensor =
-        Tensor::from_slice(&label_rows).view([labels.pairs.len() as i64, labelled.len() as i64]);
+    let pairs = LabelledPairs::new(&train_images, &labels);
 
     let mut sampler = ChaCha8Rng::seed_from_u64(config.seed);
     let mut start = 0;
@@ -216,20 +252,7 @@ pub fn train(
         // Torch's generator is reseeded per iteration, so a resumed run draws the same z as an
         // uninterrupted one.
         tch::manual_seed((config.seed.wrapping_mul(1_000_003) ^ iteration) as i64);
-        let picks: Vec<i64> = (0..batch)
-            .map(|_| sampler.gen_range(0..labels.pairs.len()) as i64)
-            .collect();
-        let first: Vec<i64> = picks
-            .iter()
-            .map(|&p| labels.pairs[p as usize][0] as i64)
-            .collect();
-        let second: Vec<i64> = picks
-            .iter()
-            .map(|&p| labels.pairs[p as usize][1] as i64)
-            .collect();
-        let x1 = train_images.index_select(0, &Tensor::from_slice(&first));
-        let x2 = train_images.index_select(0, &Tensor::from_slice(&second));
-        let y = label_tensor.index_select(0, &Tensor::from_slice(&picks));
+        let (x1, x2, y) = pairs.draw(&mut sampler, batch);
         let losses = model.train_step(&x1, &x2, &y);
         if !losses.all_finite() {
             let what = if [losses.discriminator, losses.encoder, losses.generator]

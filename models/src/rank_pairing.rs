@@ -544,10 +544,9 @@ mod tests {
 
     #[test]
     fn bf16_gradients_follow_the_fp32_ones() {
-        // Same weights in both precisions (same seed); the bf16 pass keeps bf16 activations between the
+        // Same weights in both precisions; the bf16 pass keeps bf16 activations between the
         // convolutions, so this checks that gradients still reach every layer through them.
         let model = |precision| {
-            tch::manual_seed(3);
             RankPairing::new(
                 2,
                 &[0, 1],
@@ -558,8 +557,12 @@ mod tests {
                 Device::Cpu,
             )
         };
-        let (exact, approx) = (model(Precision::F32), model(Precision::Bf16));
-        tch::manual_seed(4);
+        let (exact, mut approx) = (model(Precision::F32), model(Precision::Bf16));
+        // Copied, not seeded alike: tests run in parallel and share torch's generator.
+        approx
+            .discriminator_vs
+            .copy(&exact.discriminator_vs)
+            .unwrap();
         let a = Tensor::rand([6, 3, 48, 48], (Kind::Float, Device::Cpu));
         let b = Tensor::rand([6, 3, 48, 48], (Kind::Float, Device::Cpu));
         let y =

@@ -239,6 +239,11 @@ fn disentangle(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
             time(Precision::Bf16)
         );
     }
+    println!(
+        "{:<28} {:>10.3}",
+        "drawing a batch of pairs",
+        batch_draw_ms(k, args.iters)
+    );
     if !args.no_baseline {
         let script_args = [
             "--iters".to_string(),
@@ -260,6 +265,33 @@ fn disentangle(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
         println!("speed-up (PyTorch / wsc): {:.2}x", python_ms / rust_ms);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// What `wsc disentangle` does before each iteration (draw 64 of 4,096 pairs of 256 images, gather them
+/// and their labels): the most that overlapping the data pipeline with compute could save.
+fn batch_draw_ms(k: usize, iters: usize) -> f64 {
+    use wsc_models::disentangle::{LabelledPairs, RankLabels};
+    use wsc_models::rank_pairing::{images_to_tensor, RankPairingConfig};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let (m, n) = (256, 4096);
+    let images: Vec<u8> = (0..m * 48 * 48 * 3).map(|_| rng.gen()).collect();
+    let pairs: Vec<[usize; 2]> = (0..n)
+        .map(|_| [rng.gen_range(0..m), rng.gen_range(0..m)])
+        .collect();
+    let labels: Vec<u8> = (0..n * k).map(|_| rng.gen_range(0..2)).collect();
+    let labelled = vec![true; k];
+    let rank_labels = RankLabels {
+        pairs: &pairs,
+        labels: &labels,
+        labelled: &labelled,
+    };
+    let drawn = LabelledPairs::new(&images_to_tensor(&images, tch::Device::Cpu), &rank_labels);
+    let batch = RankPairingConfig::default().batch;
+    let start = Instant::now();
+    for _ in 0..iters {
+        let _ = std::hint::black_box(drawn.draw(&mut rng, batch));
+    }
+    start.elapsed().as_secs_f64() * 1000.0 / iters as f64
 }
 
 pub fn run(bench: Bench) -> anyhow::Result<ExitCode> {
