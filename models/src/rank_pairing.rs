@@ -382,9 +382,14 @@ impl RankPairing {
                 self.generator.forward(&z2, true),
             )
         });
-        let real_logit = self.discriminator.logit(x1, x2, y, true);
-        let fake_logit = self.discriminator.logit(&fake1, &fake2, &y_fake, true);
-        let logits = Tensor::cat(&[real_logit, fake_logit], 0);
+        // One discriminator pass over the real and fake pairs together, as the reference does (so one
+        // power iteration per step, and one batch through oneDNN's kernels instead of two).
+        let logits = self.discriminator.logit(
+            &Tensor::cat(&[x1, &fake1], 0),
+            &Tensor::cat(&[x2, &fake2], 0),
+            &Tensor::cat(&[y, &y_fake], 0),
+            true,
+        );
         let targets = Tensor::cat(
             &[
                 Tensor::ones([n], (Kind::Float, device)),

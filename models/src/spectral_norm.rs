@@ -55,7 +55,7 @@ impl SpectralWeight {
     pub fn normalised(&self, train: bool) -> Tensor {
         let matrix = self.weight.flatten(1, -1);
         // The graph must not hold the stored u and v: they change in place at the next training forward,
-        // which may come before this graph's backward pass (the discriminator sees two batches per step).
+        // which a caller may run before backpropagating through this one.
         // Training uses this iteration's fresh vectors, evaluation copies of the stored ones.
         let (u, v) = if train {
             tch::no_grad(|| {
