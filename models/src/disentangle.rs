@@ -88,6 +88,15 @@ pub struct RankLabels<'a> {
     pub labelled: &'a [bool],
 }
 
+impl RankLabels<'_> {
+    /// Indices of the labelled factors, in factor order.
+    pub fn labelled_indices(&self) -> Vec<usize> {
+        (0..self.labelled.len())
+            .filter(|&i| self.labelled[i])
+            .collect()
+    }
+}
+
 /// The fixed labelled pairs as tensors, from which every iteration draws its batch.
 #[derive(Debug)]
 pub struct LabelledPairs<'a> {
@@ -101,7 +110,7 @@ impl<'a> LabelledPairs<'a> {
     /// `images` as [`images_to_tensor`] makes them, indexed by `labels.pairs`.
     pub fn new(images: &Tensor, labels: &RankLabels<'a>) -> Self {
         let k = labels.labelled.len();
-        let labelled: Vec<usize> = (0..k).filter(|&i| labels.labelled[i]).collect();
+        let labelled = labels.labelled_indices();
         let rows: Vec<f32> = labels
             .labels
             .chunks_exact(k)
@@ -210,7 +219,7 @@ pub fn train(
     check_inputs(config, &train, &labels, &eval, k)?;
     fs::create_dir_all(out).map_err(io(out))?;
     let device = Device::Cpu;
-    let labelled: Vec<usize> = (0..k).filter(|&i| labels.labelled[i]).collect();
+    let labelled = labels.labelled_indices();
     tch::manual_seed(config.seed as i64);
     let mut model = RankPairing::new(k, &labelled, config.model.clone(), device);
     let train_images = images_to_tensor(train.images, device);
