@@ -120,7 +120,8 @@ impl SnConv {
     }
 
     /// `x` should be channels-last (see [`channels_last`]); so is the output, which stays in the
-    /// layer's precision so that a stack of convolutions casts only its input and its result.
+    /// layer's precision so that a stack of convolutions casts only at its input (the dense layer after
+    /// it returns fp32).
     pub fn forward(&self, x: &Tensor, train: bool, precision: Precision) -> Tensor {
         let weight = precision.cast(&channels_last(&self.weight.normalised(train)));
         let bias = precision.cast(&self.bias);
