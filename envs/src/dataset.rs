@@ -14,7 +14,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::npz::{write_npz, NpyArray, NpyData};
+use crate::sampling::HandPlacement;
 use crate::scene::IMAGE_SIZE;
+use crate::task::Family;
 use crate::{sampling, Env, EnvError, Task};
 
 /// Largest `--images` accepted: 1M images are 6.9 GB in memory, beyond any use of this format.
@@ -36,6 +38,8 @@ pub struct DatasetConfig {
     /// Probability with which each stored training label is flipped (eval labels stay clean).
     pub noise: f64,
     pub seed: u64,
+    /// Push tasks: whether the hand is kept clear of the pucks (the default) or drawn independently.
+    pub hand: HandPlacement,
 }
 
 impl DatasetConfig {
@@ -57,6 +61,14 @@ impl DatasetConfig {
             return Err(EnvError::Dataset(format!(
                 "--noise {} is out of range: a flip probability from 0 to 0.5 (above 0.5 labels invert)",
                 self.noise
+            )));
+        }
+        if self.hand == HandPlacement::Independent
+            && !matches!(self.task.family, Family::Push { .. })
+        {
+            return Err(EnvError::Dataset(format!(
+                "--independent-hand applies to Push tasks only, not {}",
+                self.task.name
             )));
         }
         Ok(())
@@ -113,10 +125,12 @@ fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
     rng
 }
 
-/// Renders `count` images at feasible factor samples. `progress` is called with the number done.
+/// Renders `count` images at factor samples: feasible ones settled by physics, or with an independent
+/// hand posed exactly. `progress` is called with the number done.
 pub fn render_set(
     env: &mut Env,
     count: usize,
+    hand: HandPlacement,
     rng: &mut impl Rng,
     mut progress: impl FnMut(usize),
 ) -> Result<(ImageSet, f32), EnvError> {
@@ -126,8 +140,11 @@ pub fn render_set(
     let mut factors = Vec::with_capacity(count * k);
     let mut max_correction = 0f32;
     for i in 0..count {
-        let commanded = sampling::sample_factors(task, rng)?;
-        let achieved = env.set_factors(&commanded)?;
+        let commanded = sampling::sample_factors(task, rng, hand)?;
+        let achieved = match hand {
+            HandPlacement::ClearOfPucks => env.set_factors(&commanded)?,
+            HandPlacement::Independent => env.pose_factors(&commanded)?,
+        };
         for (c, a) in commanded.iter().zip(&achieved) {
             max_correction = max_correction.max((c - a).abs());
         }
@@ -201,12 +218,14 @@ pub fn generate(
     let (train, train_correction) = render_set(
         &mut env,
         m,
+        config.hand,
         &mut stream(config.seed, STREAM_TRAIN_IMAGES),
         |i| progress(Phase::Train, i, m),
     )?;
     let (eval, eval_correction) = render_set(
         &mut env,
         m,
+        config.hand,
         &mut stream(config.seed, STREAM_EVAL_IMAGES),
         |i| progress(Phase::Eval, i, m),
     )?;
@@ -238,6 +257,7 @@ pub fn generate(
         names: &names,
         labelled: &labelled,
         seed: config.seed,
+        hand: config.hand,
     };
     let train_path = out.join("train.npz");
     write_set(&train_path, &meta, &train, &train_pairs, config.noise)?;
@@ -277,6 +297,7 @@ struct Meta<'a> {
     names: &'a [String],
     labelled: &'a [bool],
     seed: u64,
+    hand: HandPlacement,
 }
 
 fn write_set(
@@ -333,6 +354,10 @@ fn write_set(
         (
             "seed",
             NpyArray::new(vec![1], NpyData::I64(vec![meta.seed as i64])),
+        ),
+        (
+            "hand_placement",
+            NpyArray::new(vec![1], NpyData::Str(vec![meta.hand.name().to_string()])),
         ),
     ];
     write_atomically(path, |w| {
@@ -598,8 +623,15 @@ mod tests {
             pairs: 32,
             noise: 0.0,
             seed: 0,
+            hand: HandPlacement::ClearOfPucks,
         };
         assert!(ok.validate().is_ok());
+        assert!(DatasetConfig {
+            hand: HandPlacement::Independent,
+            ..ok.clone()
+        }
+        .validate()
+        .is_ok());
         for bad in [
             DatasetConfig {
                 images: 0,
@@ -623,6 +655,11 @@ mod tests {
             },
             DatasetConfig {
                 noise: f64::NAN,
+                ..ok.clone()
+            },
+            DatasetConfig {
+                task: Task::by_name("door").unwrap(),
+                hand: HandPlacement::Independent,
                 ..ok.clone()
             },
         ] {

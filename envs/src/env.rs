@@ -229,6 +229,18 @@ impl Env {
     /// achieved once contacts have settled. Light and colour factors are applied as given (rounded to
     /// the nearest palette index for colours).
     pub fn set_factors(&mut self, factors: &[f32]) -> Result<Vec<f32>, EnvError> {
+        self.stage(factors, SETTLE_SUBSTEPS)
+    }
+
+    /// Poses the scene at exactly `factors` without simulating, as the reference stages its datasets
+    /// (it teleports the pucks after placing the hand): bodies may interpenetrate, e.g. a hand drawn
+    /// through a puck by [`crate::sampling::HandPlacement::Independent`]. Returns the factors read back,
+    /// which equal the ones given.
+    pub fn pose_factors(&mut self, factors: &[f32]) -> Result<Vec<f32>, EnvError> {
+        self.stage(factors, 0)
+    }
+
+    fn stage(&mut self, factors: &[f32], settle_substeps: usize) -> Result<Vec<f32>, EnvError> {
         self.check_factors(factors)?;
         let f: Vec<f64> = factors.iter().map(|&v| f64::from(v)).collect();
         self.data.reset();
@@ -273,7 +285,7 @@ impl Env {
             }
         }
         self.data.forward();
-        for _ in 0..SETTLE_SUBSTEPS {
+        for _ in 0..settle_substeps {
             self.data.step();
         }
         self.data.forward();

@@ -3,7 +3,8 @@
 //! configuration is possible), so accepted samples are uniform over the feasible set instead of piling
 //! up on a boundary:
 //!
-//! * Push: pucks at least 8 cm apart (they cannot interpenetrate) and clear of the hand.
+//! * Push: pucks at least 8 cm apart (they cannot interpenetrate) and clear of the hand, unless
+//!   [`HandPlacement::Independent`] asks for the reference's independent hand.
 //! * Pickup: the object is on the table with probability 0.8, else held in the hand; a hand low enough
 //!   to reach the table keeps its fingers out of a resting object.
 //! * Door: the hand stays on the handle side of the door, clear of the panel and the handle.
@@ -29,10 +30,38 @@ fn uniform(rng: &mut impl Rng, range: [f64; 2]) -> f64 {
     }
 }
 
-/// Draws one feasible factor vector in raw units (the task's factor order).
-pub fn sample_factors(task: &Task, rng: &mut impl Rng) -> Result<Vec<f32>, EnvError> {
+/// How a Push sample places the hand relative to the pucks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum HandPlacement {
+    /// Clear of every puck, so the scene is physically possible. This makes hand and puck positions
+    /// dependent (on push1 hand_x and obj_x correlate at about -0.15), which independent latents
+    /// cannot represent exactly.
+    #[default]
+    ClearOfPucks,
+    /// Independent of the pucks, as the reference samples (section 1.4): the hand may pass through a
+    /// puck, so such samples must be posed with [`crate::Env::pose_factors`], not simulated.
+    Independent,
+}
+
+impl HandPlacement {
+    /// The name stored in a dataset's `hand_placement` array.
+    pub fn name(self) -> &'static str {
+        match self {
+            HandPlacement::ClearOfPucks => "clear_of_pucks",
+            HandPlacement::Independent => "independent",
+        }
+    }
+}
+
+/// Draws one factor vector in raw units (the task's factor order), feasible unless `hand` is
+/// [`HandPlacement::Independent`].
+pub fn sample_factors(
+    task: &Task,
+    rng: &mut impl Rng,
+    hand: HandPlacement,
+) -> Result<Vec<f32>, EnvError> {
     let mut f: Vec<f64> = match task.family {
-        Family::Push { pucks } => push(rng, pucks)?,
+        Family::Push { pucks } => push(rng, pucks, hand)?,
         Family::Pickup => pickup(rng)?,
         Family::Door => {
             let angle = f64::from(rng.gen_range(DOOR_ANGLE_RANGE.0..=DOOR_ANGLE_RANGE.1));
@@ -50,7 +79,11 @@ pub fn sample_factors(task: &Task, rng: &mut impl Rng) -> Result<Vec<f32>, EnvEr
     Ok(f.into_iter().map(|v| v as f32).collect())
 }
 
-fn push(rng: &mut impl Rng, pucks: usize) -> Result<Vec<f64>, EnvError> {
+fn push(
+    rng: &mut impl Rng,
+    pucks: usize,
+    hand_placement: HandPlacement,
+) -> Result<Vec<f64>, EnvError> {
     let b = scene::PUSH_HAND_BOX;
     let hand_clearance = scene::PUCK_RADIUS + scene::PUSH_HAND_RADIUS + 0.005;
     for _ in 0..MAX_ATTEMPTS {
@@ -68,7 +101,9 @@ fn push(rng: &mut impl Rng, pucks: usize) -> Result<Vec<f64>, EnvError> {
                 }
             }
         }
-        if placed.len() == pucks && placed.iter().all(|p| dist(*p, hand) >= hand_clearance) {
+        let hand_ok = hand_placement == HandPlacement::Independent
+            || placed.iter().all(|p| dist(*p, hand) >= hand_clearance);
+        if placed.len() == pucks && hand_ok {
             let mut f = hand.to_vec();
             f.extend(placed.iter().flatten());
             return Ok(f);
@@ -182,7 +217,7 @@ mod tests {
         for task in &TASKS {
             let specs = task.factors();
             for _ in 0..300 {
-                let f = sample_factors(task, &mut rng).unwrap();
+                let f = sample_factors(task, &mut rng, HandPlacement::ClearOfPucks).unwrap();
                 assert_eq!(f.len(), specs.len());
                 for (v, s) in f.iter().zip(&specs) {
                     assert!(
@@ -218,13 +253,36 @@ mod tests {
     }
 
     #[test]
+    fn the_hand_is_clear_of_the_puck_unless_drawn_independently() {
+        let task = Task::by_name("push1").unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut touching = |hand| {
+            (0..2000)
+                .filter(|_| {
+                    let f: Vec<f64> = sample_factors(task, &mut rng, hand)
+                        .unwrap()
+                        .into_iter()
+                        .map(f64::from)
+                        .collect();
+                    dist([f[0], f[1]], [f[2], f[3]]) < scene::PUCK_RADIUS + scene::PUSH_HAND_RADIUS
+                })
+                .count()
+        };
+        assert_eq!(touching(HandPlacement::ClearOfPucks), 0);
+        // A 5.5 cm disc around the hand covers about 16% of the puck's 30 x 20 cm box.
+        let independent = touching(HandPlacement::Independent);
+        assert!((150..500).contains(&independent), "{independent} of 2000");
+    }
+
+    #[test]
     fn pickup_holds_the_object_about_a_fifth_of_the_time() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let task = Task::by_name("pickup").unwrap();
         let n = 4000;
         let held = (0..n)
             .filter(|_| {
-                sample_factors(task, &mut rng).unwrap()[3] > scene::PICKUP_OBJECT_REST_Z + 0.005
+                sample_factors(task, &mut rng, HandPlacement::ClearOfPucks).unwrap()[3]
+                    > scene::PICKUP_OBJECT_REST_Z + 0.005
             })
             .count();
         let p = held as f64 / n as f64;

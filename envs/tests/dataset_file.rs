@@ -4,6 +4,7 @@ use std::path::Path;
 
 use wsc_envs::dataset::{self, DatasetConfig};
 use wsc_envs::npz::{read_npz, write_npz, NpyArray, NpyData};
+use wsc_envs::sampling::HandPlacement;
 use wsc_envs::Task;
 
 fn generated(dir: &Path) -> std::path::PathBuf {
@@ -13,6 +14,7 @@ fn generated(dir: &Path) -> std::path::PathBuf {
         pairs: 40,
         noise: 0.0,
         seed: 1,
+        hand: Default::default(),
     };
     dataset::generate(&config, dir, |_, _, _| {}).unwrap().train
 }
@@ -32,6 +34,27 @@ fn a_generated_dataset_loads_with_consistent_labels() {
             );
         }
     }
+}
+
+#[test]
+fn an_independent_hand_is_posed_exactly_and_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = DatasetConfig {
+        task: Task::by_name("push1").unwrap(),
+        images: 24,
+        pairs: 40,
+        noise: 0.0,
+        seed: 2,
+        hand: HandPlacement::Independent,
+    };
+    let summary = dataset::generate(&config, dir.path(), |_, _, _| {}).unwrap();
+    assert_eq!(summary.max_correction, 0.0, "posed, not settled");
+    let arrays = read_npz(std::fs::File::open(&summary.train).unwrap()).unwrap();
+    assert_eq!(
+        arrays["hand_placement"].data,
+        NpyData::Str(vec!["independent".into()])
+    );
+    assert_eq!(dataset::load(&summary.train).unwrap().len(), 24);
 }
 
 /// Rewrites `path` with `change` applied to its arrays, then returns the load error.

@@ -154,7 +154,8 @@ fn staged_factors_are_achieved_and_visible() {
         let mut e = Env::new(task).unwrap();
         let mut images = Vec::new();
         for _ in 0..4 {
-            let commanded = wsc_envs::sampling::sample_factors(task, &mut rng).unwrap();
+            let commanded =
+                wsc_envs::sampling::sample_factors(task, &mut rng, Default::default()).unwrap();
             let achieved = e.set_factors(&commanded).unwrap();
             for (i, (c, a)) in commanded.iter().zip(&achieved).enumerate() {
                 assert!(
@@ -171,6 +172,24 @@ fn staged_factors_are_achieved_and_visible() {
             task.name
         );
     }
+}
+
+#[test]
+fn a_hand_through_the_puck_is_posed_as_given_but_settled_apart() {
+    let mut e = env("push1");
+    // Overlapping sideways, which contacts can undo along the slide joints (a concentric overlap would
+    // resolve vertically, where the puck has no joint, and stay).
+    let through = [0.0, 0.6, 0.035, 0.6];
+    let posed = e.pose_factors(&through).unwrap();
+    assert_eq!(posed, through.to_vec(), "posing simulates nothing");
+    let posed_image = e.render().unwrap();
+    let settled = e.set_factors(&through).unwrap();
+    let moved = ((settled[2] - through[2]).powi(2) + (settled[3] - through[3]).powi(2)).sqrt();
+    assert!(
+        moved > 0.005,
+        "physics pushes the puck off the hand: moved {moved}"
+    );
+    assert_ne!(posed_image, e.render().unwrap());
 }
 
 #[test]

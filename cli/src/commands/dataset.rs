@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use wsc_envs::dataset::{self, DatasetConfig, Phase};
+use wsc_envs::sampling::HandPlacement;
 use wsc_envs::Task;
 
 #[derive(Debug, clap::Args)]
@@ -25,6 +26,11 @@ pub struct Args {
     /// Seed for factor sampling, pairs and noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Push tasks: draw the hand independently of the pucks and pose each scene without physics, as the
+    /// reference does (the hand may then pass through a puck in the image). By default the hand is kept
+    /// clear of the pucks, which makes hand and puck positions dependent.
+    #[arg(long)]
+    independent_hand: bool,
     /// Output folder (created if missing).
     #[arg(long)]
     out: PathBuf,
@@ -38,6 +44,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         pairs: args.pairs,
         noise: args.noise,
         seed: args.seed,
+        hand: if args.independent_hand {
+            HandPlacement::Independent
+        } else {
+            HandPlacement::ClearOfPucks
+        },
     };
     config.validate()?;
     let bar = ProgressBar::new((2 * config.images) as u64).with_style(
