@@ -360,10 +360,15 @@ fn disentangle_then_encode_reproduces_the_recorded_correlations() {
         "metrics.json",
         "metrics.jsonl",
         "correlation.png",
+        "traversals.png",
         "model.json",
     ] {
         assert!(model.join(file).exists(), "{file}");
     }
+    // traversals.png: 2 rows per factor of 9 images (96 px and a 4 px gap each) after the label column.
+    let png = std::fs::read(model.join("traversals.png")).unwrap();
+    let size = |at: usize| u32::from_be_bytes(png[at..at + 4].try_into().unwrap());
+    assert_eq!((size(16), size(20)), (56 + 9 * 100, 4 + 8 * 100));
     let latents = dir.path().join("eval_latents.npy");
     let o = wsc(&[
         "encode",

@@ -10,7 +10,8 @@
 //! * `z_range.json`: per-dimension min and max of the encoder mean over the training images;
 //! * `metrics.json`: Pearson correlation of latent k with factor k, train and eval, at the end;
 //! * `metrics.jsonl`: the same, with losses and speed, every `eval_every` iterations;
-//! * `checkpoint/`: all three networks, their optimisers and the sampler state, every `checkpoint_every`.
+//! * `checkpoint/`: all three networks, their optimisers and the sampler state, every `checkpoint_every`
+//!   and at the end ([`load_generator`] reads the generator from there).
 
 use std::fs;
 use std::io::Write;
@@ -24,7 +25,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::metrics::diagonal_correlations;
 use crate::rank_pairing::{
-    encode_means, images_to_tensor, Encoder, Losses, RankPairing, RankPairingConfig,
+    encode_means, images_to_tensor, Encoder, Generator, Losses, RankPairing, RankPairingConfig,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -549,7 +550,6 @@ fn load_checkpoint(
     Ok(state)
 }
 
-/// Loads a trained encoder from a `wsc disentangle` output folder.
 /// Reads `z_range.json` of a `wsc disentangle` output folder.
 pub fn load_z_range(dir: &Path) -> Result<Vec<LatentRange>, DisentangleError> {
     #[derive(Deserialize)]
@@ -563,22 +563,11 @@ pub fn load_z_range(dir: &Path) -> Result<Vec<LatentRange>, DisentangleError> {
     Ok(file.dims)
 }
 
+/// Loads a trained encoder from a `wsc disentangle` output folder.
 pub fn load_encoder(
     dir: &Path,
 ) -> Result<(ModelInfo, tch::nn::VarStore, Encoder), DisentangleError> {
-    let info_path = dir.join("model.json");
-    let text = fs::read_to_string(&info_path).map_err(io(&info_path))?;
-    let info: ModelInfo = serde_json::from_str(&text).map_err(|source| DisentangleError::Json {
-        path: info_path.clone(),
-        source,
-    })?;
-    if info.kind != "rank_pairing" {
-        return Err(DisentangleError::Data(format!(
-            "{}: model kind {:?} is not a rank-pairing encoder",
-            info_path.display(),
-            info.kind
-        )));
-    }
+    let info = load_info(dir)?;
     let mut vs = tch::nn::VarStore::new(Device::Cpu);
     let encoder = Encoder::new(
         vs.root(),
@@ -588,4 +577,37 @@ pub fn load_encoder(
     let weights = dir.join("encoder.safetensors");
     vs.load(&weights).map_err(torch(&weights))?;
     Ok((info, vs, encoder))
+}
+
+/// Loads the generator of a `wsc disentangle` output folder from its latest checkpoint.
+pub fn load_generator(
+    dir: &Path,
+) -> Result<(ModelInfo, tch::nn::VarStore, Generator), DisentangleError> {
+    let info = load_info(dir)?;
+    let mut vs = tch::nn::VarStore::new(Device::Cpu);
+    let generator = Generator::new(
+        vs.root(),
+        info.latents as i64,
+        crate::compute::Precision::F32,
+    );
+    let weights = dir.join(CHECKPOINT).join("generator.safetensors");
+    vs.load(&weights).map_err(torch(&weights))?;
+    Ok((info, vs, generator))
+}
+
+fn load_info(dir: &Path) -> Result<ModelInfo, DisentangleError> {
+    let info_path = dir.join("model.json");
+    let text = fs::read_to_string(&info_path).map_err(io(&info_path))?;
+    let info: ModelInfo = serde_json::from_str(&text).map_err(|source| DisentangleError::Json {
+        path: info_path.clone(),
+        source,
+    })?;
+    if info.kind != "rank_pairing" {
+        return Err(DisentangleError::Data(format!(
+            "{}: model kind {:?} is not a rank-pairing model",
+            info_path.display(),
+            info.kind
+        )));
+    }
+    Ok(info)
 }

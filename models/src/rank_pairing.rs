@@ -474,6 +474,38 @@ fn gaussian_nll(z: &Tensor, mean: &Tensor, std: &Tensor) -> Tensor {
         .mean(Kind::Float)
 }
 
+/// Latent traversals of a trained generator: for each latent k and each of `bases` base codes drawn
+/// from the prior (seeded), `steps` images with z_k swept evenly over [-2, 2] and every other latent
+/// kept at the base. Rows are (k, base) in that order; the result is uint8 NHWC, row after row.
+/// Evaluation mode (BatchNorm running statistics).
+pub fn traversals(
+    generator: &Generator,
+    latents: i64,
+    bases: i64,
+    steps: i64,
+    seed: i64,
+) -> Vec<u8> {
+    let _no_grad = tch::no_grad_guard();
+    tch::manual_seed(seed);
+    let base = Tensor::randn([bases, latents], (Kind::Float, Device::Cpu));
+    let sweep = Tensor::linspace(-2.0, 2.0, steps, (Kind::Float, Device::Cpu));
+    let mut rows = Vec::with_capacity((latents * bases) as usize);
+    for k in 0..latents {
+        for b in 0..bases {
+            let z = base.get(b).unsqueeze(0).repeat([steps, 1]);
+            let _ = z.narrow(1, k, 1).copy_(&sweep.unsqueeze(1));
+            rows.push(z);
+        }
+    }
+    let images = generator.forward(&Tensor::cat(&rows, 0), false);
+    let pixels = (images.permute([0, 2, 3, 1]).contiguous() * 255.0)
+        .round()
+        .clamp(0.0, 255.0)
+        .to_kind(Kind::Uint8)
+        .flatten(0, -1);
+    Vec::<u8>::try_from(&pixels).unwrap_or_default()
+}
+
 /// uint8 NHWC images (M x 48 x 48 x 3) as float NCHW in [0, 1].
 pub fn images_to_tensor(images: &[u8], device: Device) -> Tensor {
     let n = (images.len() / (48 * 48 * 3)) as i64;
@@ -488,6 +520,24 @@ pub fn images_to_tensor(images: &[u8], device: Device) -> Tensor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn traversals_sweep_one_latent_per_row_from_seeded_bases() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let generator = Generator::new(vs.root(), 3, Precision::F32);
+        let image = 48 * 48 * 3;
+        let (latents, bases, steps) = (3, 2, 5);
+        let images = traversals(&generator, latents, bases, steps, 7);
+        assert_eq!(images.len(), (latents * bases * steps) as usize * image);
+        assert_eq!(images, traversals(&generator, latents, bases, steps, 7));
+        let at = |row: usize, step: usize| &images[(row * 5 + step) * image..][..image];
+        for row in 0..6 {
+            assert_ne!(at(row, 0), at(row, 4), "row {row} sweeps its latent");
+        }
+        // The two bases of a latent differ; so do rows sweeping different latents from the same base.
+        assert_ne!(at(0, 2), at(1, 2));
+        assert_ne!(at(0, 0), at(2, 0));
+    }
 
     #[test]
     fn leaky_relu_has_the_slope_asked_for_and_its_gradient() {

@@ -143,6 +143,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let chart = args.out.join("correlation.png");
     write_correlation_chart(&chart, &names, &records)
         .with_context(|| format!("writing {}", chart.display()))?;
+    let traversal_png = args.out.join("traversals.png");
+    write_traversals(&args.out, &traversal_png, &names)
+        .with_context(|| format!("writing {}", traversal_png.display()))?;
     println!(
         "trained {} iterations into {}",
         last.iteration,
@@ -179,6 +182,57 @@ fn read_records(out: &std::path::Path) -> Vec<EvalRecord> {
                 .collect()
         })
         .unwrap_or_default()
+}
+
+/// Base codes per latent in `traversals.png`, and images per sweep.
+const TRAVERSAL_BASES: usize = 2;
+const TRAVERSAL_STEPS: usize = 9;
+/// Each 48x48 image is drawn this many times larger.
+const TRAVERSAL_ZOOM: usize = 2;
+
+/// `traversals.png`: the trained generator's images as one latent sweeps [-2, 2] (left to right) with
+/// the others held at a base code; two rows per latent, labelled with its factor. A disentangled model
+/// moves only that factor along a row.
+fn write_traversals(
+    out: &std::path::Path,
+    path: &std::path::Path,
+    names: &[String],
+) -> anyhow::Result<()> {
+    use wsc_envs::font::{draw_text, CELL_WIDTH, LINE_HEIGHT};
+    let (_, _vs, generator) = disentangle::load_generator(out)?;
+    let (rows, steps) = (names.len() * TRAVERSAL_BASES, TRAVERSAL_STEPS);
+    let images = wsc_models::rank_pairing::traversals(
+        &generator,
+        names.len() as i64,
+        TRAVERSAL_BASES as i64,
+        steps as i64,
+        0,
+    );
+    const PAD: usize = 4;
+    let tile = 48 * TRAVERSAL_ZOOM;
+    let label_w = names.iter().map(|n| n.len()).max().unwrap_or(1) * CELL_WIDTH * 2 + 2 * PAD;
+    let (width, height) = (label_w + steps * (tile + PAD), PAD + rows * (tile + PAD));
+    let mut canvas = vec![24u8; width * height * 3];
+    for r in 0..rows {
+        let oy = PAD + r * (tile + PAD);
+        let label = &names[r / TRAVERSAL_BASES];
+        let text_y = oy + tile / 2 - LINE_HEIGHT;
+        draw_text(&mut canvas, width, PAD, text_y, label, 2, [235, 235, 235]);
+        for c in 0..steps {
+            let image = &images[(r * steps + c) * 48 * 48 * 3..][..48 * 48 * 3];
+            let ox = label_w + c * (tile + PAD);
+            for y in 0..tile {
+                for x in 0..tile {
+                    let src = 3 * ((y / TRAVERSAL_ZOOM) * 48 + x / TRAVERSAL_ZOOM);
+                    let dst = 3 * ((oy + y) * width + ox + x);
+                    canvas[dst..dst + 3].copy_from_slice(&image[src..src + 3]);
+                }
+            }
+        }
+    }
+    let file = std::fs::File::create(path)?;
+    wsc_envs::preview::write_rgb_png(width, height, &canvas, std::io::BufWriter::new(file))?;
+    Ok(())
 }
 
 fn write_correlation_chart(
