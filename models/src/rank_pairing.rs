@@ -493,7 +493,7 @@ pub fn traversals(
     for k in 0..latents {
         for b in 0..bases {
             let z = base.get(b).unsqueeze(0).repeat([steps, 1]);
-            let _ = z.narrow(1, k, 1).copy_(&sweep.unsqueeze(1));
+            z.narrow(1, k, 1).copy_(&sweep.unsqueeze(1));
             rows.push(z);
         }
     }
