@@ -36,13 +36,7 @@ pub fn preview_png(
     for i in 0..count {
         let (ox, oy) = (PAD + (i % columns) * cell_w, PAD + (i / columns) * cell_h);
         let image = &images[i * IMAGE_SIZE * IMAGE_SIZE * 3..(i + 1) * IMAGE_SIZE * IMAGE_SIZE * 3];
-        for y in 0..tile_w {
-            for x in 0..tile_w {
-                let src = 3 * ((y / ZOOM) * IMAGE_SIZE + x / ZOOM);
-                let dst = 3 * ((oy + y) * width + ox + x);
-                canvas[dst..dst + 3].copy_from_slice(&image[src..src + 3]);
-            }
-        }
+        draw_zoomed(&mut canvas, width, ox, oy, image, ZOOM);
         let max_chars = tile_w / (CELL_WIDTH * TEXT_SCALE);
         for (j, name) in names.iter().enumerate() {
             let value = factors[i * k + j];
@@ -61,6 +55,26 @@ pub fn preview_png(
         }
     }
     write_rgb_png(width, height, &canvas, out)
+}
+
+/// Copies one 48x48 RGB image into an RGB canvas `width` pixels wide, top-left at (ox, oy), each pixel
+/// drawn as a `zoom` x `zoom` square.
+pub fn draw_zoomed(
+    canvas: &mut [u8],
+    width: usize,
+    ox: usize,
+    oy: usize,
+    image: &[u8],
+    zoom: usize,
+) {
+    let tile = IMAGE_SIZE * zoom;
+    for y in 0..tile {
+        for x in 0..tile {
+            let src = 3 * ((y / zoom) * IMAGE_SIZE + x / zoom);
+            let dst = 3 * ((oy + y) * width + ox + x);
+            canvas[dst..dst + 3].copy_from_slice(&image[src..src + 3]);
+        }
+    }
 }
 
 /// Encodes an 8-bit RGB canvas (rows top to bottom) as PNG.

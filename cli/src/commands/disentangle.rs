@@ -199,6 +199,7 @@ fn write_traversals(
     names: &[String],
 ) -> anyhow::Result<()> {
     use wsc_envs::font::{draw_text, CELL_WIDTH, LINE_HEIGHT};
+    use wsc_envs::preview::{draw_zoomed, write_rgb_png};
     let (_, _vs, generator) = disentangle::load_generator(out)?;
     let (rows, steps) = (names.len() * TRAVERSAL_BASES, TRAVERSAL_STEPS);
     let images = wsc_models::rank_pairing::traversals(
@@ -221,17 +222,11 @@ fn write_traversals(
         for c in 0..steps {
             let image = &images[(r * steps + c) * 48 * 48 * 3..][..48 * 48 * 3];
             let ox = label_w + c * (tile + PAD);
-            for y in 0..tile {
-                for x in 0..tile {
-                    let src = 3 * ((y / TRAVERSAL_ZOOM) * 48 + x / TRAVERSAL_ZOOM);
-                    let dst = 3 * ((oy + y) * width + ox + x);
-                    canvas[dst..dst + 3].copy_from_slice(&image[src..src + 3]);
-                }
-            }
+            draw_zoomed(&mut canvas, width, ox, oy, image, TRAVERSAL_ZOOM);
         }
     }
     let file = std::fs::File::create(path)?;
-    wsc_envs::preview::write_rgb_png(width, height, &canvas, std::io::BufWriter::new(file))?;
+    write_rgb_png(width, height, &canvas, std::io::BufWriter::new(file))?;
     Ok(())
 }
 
