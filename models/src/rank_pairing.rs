@@ -483,11 +483,23 @@ pub fn traversals(
     latents: i64,
     bases: i64,
     steps: i64,
-    seed: i64,
+    seed: u64,
 ) -> Vec<u8> {
     let _no_grad = tch::no_grad_guard();
-    tch::manual_seed(seed);
-    let base = Tensor::randn([bases, latents], (Kind::Float, Device::Cpu));
+    // Base codes from a local generator, not torch's process-wide one, so the same seed always gives
+    // the same images whatever else runs.
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+    let normal: Vec<f32> = (0..bases * latents)
+        .map(|_| {
+            // Box-Muller from two uniforms in (0, 1].
+            let (u1, u2): (f64, f64) = (
+                1.0 - rand::Rng::gen::<f64>(&mut rng),
+                rand::Rng::gen(&mut rng),
+            );
+            ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+        })
+        .collect();
+    let base = Tensor::from_slice(&normal).view([bases, latents]);
     let sweep = Tensor::linspace(-2.0, 2.0, steps, (Kind::Float, Device::Cpu));
     let mut rows = Vec::with_capacity((latents * bases) as usize);
     for k in 0..latents {
@@ -530,6 +542,7 @@ mod tests {
         let images = traversals(&generator, latents, bases, steps, 7);
         assert_eq!(images.len(), (latents * bases * steps) as usize * image);
         assert_eq!(images, traversals(&generator, latents, bases, steps, 7));
+        assert_ne!(images, traversals(&generator, latents, bases, steps, 8));
         let at = |row: usize, step: usize| &images[(row * 5 + step) * image..][..image];
         for row in 0..6 {
             assert_ne!(at(row, 0), at(row, 4), "row {row} sweeps its latent");
