@@ -567,32 +567,32 @@ pub fn load_z_range(dir: &Path) -> Result<Vec<LatentRange>, DisentangleError> {
 pub fn load_encoder(
     dir: &Path,
 ) -> Result<(ModelInfo, tch::nn::VarStore, Encoder), DisentangleError> {
-    let info = load_info(dir)?;
-    let mut vs = tch::nn::VarStore::new(Device::Cpu);
-    let encoder = Encoder::new(
-        vs.root(),
-        info.latents as i64,
-        crate::compute::Precision::F32,
-    );
-    let weights = dir.join("encoder.safetensors");
-    vs.load(&weights).map_err(torch(&weights))?;
-    Ok((info, vs, encoder))
+    load_network(dir, &dir.join("encoder.safetensors"), Encoder::new)
 }
 
 /// Loads the generator of a `wsc disentangle` output folder from its latest checkpoint.
 pub fn load_generator(
     dir: &Path,
 ) -> Result<(ModelInfo, tch::nn::VarStore, Generator), DisentangleError> {
+    let weights = dir.join(CHECKPOINT).join("generator.safetensors");
+    load_network(dir, &weights, Generator::new)
+}
+
+/// One fp32 network of the model in `dir`, built with the latent size `model.json` records.
+fn load_network<N>(
+    dir: &Path,
+    weights: &Path,
+    build: impl FnOnce(tch::nn::Path, i64, crate::compute::Precision) -> N,
+) -> Result<(ModelInfo, tch::nn::VarStore, N), DisentangleError> {
     let info = load_info(dir)?;
     let mut vs = tch::nn::VarStore::new(Device::Cpu);
-    let generator = Generator::new(
+    let network = build(
         vs.root(),
         info.latents as i64,
         crate::compute::Precision::F32,
     );
-    let weights = dir.join(CHECKPOINT).join("generator.safetensors");
-    vs.load(&weights).map_err(torch(&weights))?;
-    Ok((info, vs, generator))
+    vs.load(weights).map_err(torch(weights))?;
+    Ok((info, vs, network))
 }
 
 fn load_info(dir: &Path) -> Result<ModelInfo, DisentangleError> {
