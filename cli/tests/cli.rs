@@ -107,6 +107,43 @@ fn dataset_files_match_the_documented_format() {
 }
 
 #[test]
+fn push_hands_are_independent_by_default_and_kept_clear_on_request() {
+    let dir = tempfile::tempdir().unwrap();
+    let placement = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["dataset", "--env", "push1", "--images", "6", "--pairs", "8"];
+        args.extend(extra);
+        args.extend(["--out", out.to_str().unwrap()]);
+        let o = wsc(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let script = "import sys, numpy as np; print(np.load(sys.argv[1] + '/train.npz')['hand_placement'][0])";
+        numpy_check(script, &out).trim().to_string()
+    };
+    assert_eq!(placement("default", &[]), "independent");
+    assert_eq!(placement("flag", &["--independent-hand"]), "independent");
+    assert_eq!(
+        placement("clear", &["--hand-clear-of-pucks"]),
+        "clear_of_pucks"
+    );
+    let out = dir.path().join("door");
+    let o = wsc(&[
+        "dataset",
+        "--env",
+        "door",
+        "--hand-clear-of-pucks",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--hand-clear-of-pucks applies to Push tasks only"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.exists());
+}
+
+#[test]
 fn same_seed_same_files_other_seed_other_images() {
     let dir = tempfile::tempdir().unwrap();
     let make = |name: &str, seed: &str| {

@@ -31,12 +31,12 @@ fn uniform(rng: &mut impl Rng, range: [f64; 2]) -> f64 {
 }
 
 /// How a Push sample places the hand relative to the pucks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum HandPlacement {
     /// Clear of every puck, so the scene is physically possible. This makes hand and puck positions
     /// dependent (on push1 hand_x and obj_x correlate at about -0.15), which independent latents
-    /// cannot represent exactly.
-    #[default]
+    /// cannot represent exactly. The only placement of the other tasks, whose samples are always
+    /// made physically possible.
     ClearOfPucks,
     /// Independent of the pucks, as the reference samples (section 1.4): the hand may pass through a
     /// puck, so such samples must be posed with [`crate::Env::pose_factors`], not simulated.
@@ -44,6 +44,15 @@ pub enum HandPlacement {
 }
 
 impl HandPlacement {
+    /// `wsc dataset`'s default: independent on Push tasks, where it trained the rank-pairing model to the
+    /// paper's Pearson numbers and keeping the hand clear did not (results/representation.md).
+    pub fn default_for(task: &Task) -> Self {
+        match task.family {
+            Family::Push { .. } => HandPlacement::Independent,
+            Family::Pickup | Family::Door => HandPlacement::ClearOfPucks,
+        }
+    }
+
     /// The name stored in a dataset's `hand_placement` array.
     pub fn name(self) -> &'static str {
         match self {

@@ -238,8 +238,18 @@ impl Task {
         }
     }
 
-    /// Default number of training images (the paper's M, Table 3).
+    /// Default number of images per set. Push tasks: 2048, where the paper's M (256 or 512) left the
+    /// rank-pairing model short of the paper's Pearson numbers and 2048 reached them
+    /// (results/representation.md). Pickup and Door: the paper's M, 512 (Table 3).
     pub fn default_images(&self) -> usize {
+        match self.family {
+            Family::Push { .. } => 2048,
+            Family::Pickup | Family::Door => 512,
+        }
+    }
+
+    /// The paper's M for this task (Table 3): 256 on push1, push2 and pushlights1, else 512.
+    pub fn paper_images(&self) -> usize {
         match self.name {
             "push1" | "push2" | "pushlights1" => 256,
             _ => 512,

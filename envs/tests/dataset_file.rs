@@ -14,7 +14,7 @@ fn generated(dir: &Path) -> std::path::PathBuf {
         pairs: 40,
         noise: 0.0,
         seed: 1,
-        hand: Default::default(),
+        hand: HandPlacement::ClearOfPucks,
     };
     dataset::generate(&config, dir, |_, _, _| {}).unwrap().train
 }

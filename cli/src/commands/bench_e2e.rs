@@ -19,7 +19,7 @@ use zenoh::Wait;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Phase-1 outputs: a folder with disentangle/, vae/ and data/eval.npz (what `deploy/compose up`
-    /// leaves in runs/phase1/<task>-d<iters>-v<epochs>-b<beta>/).
+    /// leaves in runs/phase1/<task>-data2-d<iters>-v<epochs>-b<beta>/).
     #[arg(long, value_name = "DIR")]
     phase1: PathBuf,
     /// Actor counts to measure, comma-separated.

@@ -7,14 +7,14 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use wsc_envs::dataset::{self, DatasetConfig, Phase};
 use wsc_envs::sampling::HandPlacement;
-use wsc_envs::Task;
+use wsc_envs::{Family, Task};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Task name (see `wsc envs`).
     #[arg(long)]
     env: String,
-    /// Images in each of the train and eval sets [default: the paper's M for the task, 256 or 512].
+    /// Images in each of the train and eval sets [default: 2048 on Push tasks, else the paper's M, 512].
     #[arg(long)]
     images: Option<usize>,
     /// Rank pairs per set.
@@ -27,10 +27,14 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Push tasks: draw the hand independently of the pucks and pose each scene without physics, as the
-    /// reference does (the hand may then pass through a puck in the image). By default the hand is kept
-    /// clear of the pucks, which makes hand and puck positions dependent.
-    #[arg(long)]
+    /// reference does (the hand may then pass through a puck in the image). The default on Push tasks;
+    /// the flag is kept so that recorded commands still run.
+    #[arg(long, conflicts_with = "hand_clear_of_pucks")]
     independent_hand: bool,
+    /// Push tasks: keep the hand clear of the pucks and settle each scene with physics, so every image is
+    /// physically possible (this makes hand and puck positions dependent).
+    #[arg(long)]
+    hand_clear_of_pucks: bool,
     /// Output folder (created if missing).
     #[arg(long)]
     out: PathBuf,
@@ -46,8 +50,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         seed: args.seed,
         hand: if args.independent_hand {
             HandPlacement::Independent
-        } else {
+        } else if args.hand_clear_of_pucks {
+            if !matches!(task.family, Family::Push { .. }) {
+                anyhow::bail!(
+                    "--hand-clear-of-pucks applies to Push tasks only, not {}",
+                    task.name
+                );
+            }
             HandPlacement::ClearOfPucks
+        } else {
+            HandPlacement::default_for(task)
         },
     };
     config.validate()?;

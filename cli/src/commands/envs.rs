@@ -33,6 +33,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                     "action_dim": t.action_dim(),
                     "control_dt": t.timestep() * t.substeps() as f64,
                     "default_images": t.default_images(),
+                    "paper_images": t.paper_images(),
                     "goal_fraction": t.goal_fraction(),
                 })
             })
