@@ -14,7 +14,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::npz::{write_npz, NpyArray, NpyData};
-use crate::sampling::HandPlacement;
+use crate::sampling::{HandPlacement, PuckSpacing};
 use crate::scene::IMAGE_SIZE;
 use crate::task::Family;
 use crate::{sampling, Env, EnvError, Task};
@@ -38,8 +38,12 @@ pub struct DatasetConfig {
     /// Probability with which each stored training label is flipped (eval labels stay clean).
     pub noise: f64,
     pub seed: u64,
-    /// Push tasks: whether the hand is kept clear of the pucks (the default) or drawn independently.
+    /// Push tasks: whether the hand is kept clear of the pucks or drawn independently.
     pub hand: HandPlacement,
+    /// Push tasks with two or more pucks: whether the training set's pucks are kept apart or may
+    /// overlap. The eval set's pucks are always apart, so its images (and the goals drawn from them)
+    /// stay physically possible.
+    pub train_pucks: PuckSpacing,
 }
 
 impl DatasetConfig {
@@ -70,6 +74,21 @@ impl DatasetConfig {
                 "--independent-hand applies to Push tasks only, not {}",
                 self.task.name
             )));
+        }
+        if self.train_pucks == PuckSpacing::MayOverlap {
+            if !matches!(self.task.family, Family::Push { pucks } if pucks >= 2) {
+                return Err(EnvError::Dataset(format!(
+                    "--overlapping-pucks applies to Push tasks with two or more pucks, not {}",
+                    self.task.name
+                )));
+            }
+            if self.hand != HandPlacement::Independent {
+                return Err(EnvError::Dataset(
+                    "--overlapping-pucks poses scenes without physics, so it cannot be combined \
+                     with --hand-clear-of-pucks"
+                        .into(),
+                ));
+            }
         }
         Ok(())
     }
@@ -126,11 +145,12 @@ fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
 }
 
 /// Renders `count` images at factor samples: feasible ones settled by physics, or with an independent
-/// hand posed exactly. `progress` is called with the number done.
+/// hand or overlapping pucks posed exactly. `progress` is called with the number done.
 pub fn render_set(
     env: &mut Env,
     count: usize,
     hand: HandPlacement,
+    pucks: PuckSpacing,
     rng: &mut impl Rng,
     mut progress: impl FnMut(usize),
 ) -> Result<(ImageSet, f32), EnvError> {
@@ -140,10 +160,11 @@ pub fn render_set(
     let mut factors = Vec::with_capacity(count * k);
     let mut max_correction = 0f32;
     for i in 0..count {
-        let commanded = sampling::sample_factors(task, rng, hand)?;
-        let achieved = match hand {
-            HandPlacement::ClearOfPucks => env.set_factors(&commanded)?,
-            HandPlacement::Independent => env.pose_factors(&commanded)?,
+        let commanded = sampling::sample_factors(task, rng, hand, pucks)?;
+        let achieved = if hand == HandPlacement::Independent || pucks == PuckSpacing::MayOverlap {
+            env.pose_factors(&commanded)?
+        } else {
+            env.set_factors(&commanded)?
         };
         for (c, a) in commanded.iter().zip(&achieved) {
             max_correction = max_correction.max((c - a).abs());
@@ -219,6 +240,7 @@ pub fn generate(
         &mut env,
         m,
         config.hand,
+        config.train_pucks,
         &mut stream(config.seed, STREAM_TRAIN_IMAGES),
         |i| progress(Phase::Train, i, m),
     )?;
@@ -226,6 +248,7 @@ pub fn generate(
         &mut env,
         m,
         config.hand,
+        PuckSpacing::Apart,
         &mut stream(config.seed, STREAM_EVAL_IMAGES),
         |i| progress(Phase::Eval, i, m),
     )?;
@@ -260,10 +283,24 @@ pub fn generate(
         hand: config.hand,
     };
     let train_path = out.join("train.npz");
-    write_set(&train_path, &meta, &train, &train_pairs, config.noise)?;
+    write_set(
+        &train_path,
+        &meta,
+        &train,
+        &train_pairs,
+        config.noise,
+        config.train_pucks,
+    )?;
     progress(Phase::Writing, 1, 3);
     let eval_path = out.join("eval.npz");
-    write_set(&eval_path, &meta, &eval, &eval_pairs, 0.0)?;
+    write_set(
+        &eval_path,
+        &meta,
+        &eval,
+        &eval_pairs,
+        0.0,
+        PuckSpacing::Apart,
+    )?;
     progress(Phase::Writing, 2, 3);
     let preview_path = out.join("preview.png");
     write_atomically(&preview_path, |w| {
@@ -306,6 +343,7 @@ fn write_set(
     set: &ImageSet,
     pairs: &RankPairs,
     noise: f64,
+    pucks: PuckSpacing,
 ) -> Result<(), EnvError> {
     let k = meta.names.len();
     let m = set.factors.len() / k;
@@ -358,6 +396,10 @@ fn write_set(
         (
             "hand_placement",
             NpyArray::new(vec![1], NpyData::Str(vec![meta.hand.name().to_string()])),
+        ),
+        (
+            "puck_spacing",
+            NpyArray::new(vec![1], NpyData::Str(vec![pucks.name().to_string()])),
         ),
     ];
     write_atomically(path, |w| {
@@ -624,6 +666,7 @@ mod tests {
             noise: 0.0,
             seed: 0,
             hand: HandPlacement::ClearOfPucks,
+            train_pucks: PuckSpacing::Apart,
         };
         assert!(ok.validate().is_ok());
         assert!(DatasetConfig {
@@ -632,6 +675,13 @@ mod tests {
         }
         .validate()
         .is_ok());
+        let overlapping = DatasetConfig {
+            task: Task::by_name("push2").unwrap(),
+            hand: HandPlacement::Independent,
+            train_pucks: PuckSpacing::MayOverlap,
+            ..ok.clone()
+        };
+        assert!(overlapping.validate().is_ok());
         for bad in [
             DatasetConfig {
                 images: 0,
@@ -661,6 +711,15 @@ mod tests {
                 task: Task::by_name("door").unwrap(),
                 hand: HandPlacement::Independent,
                 ..ok.clone()
+            },
+            // One puck cannot overlap another; overlapping pucks cannot be settled by physics.
+            DatasetConfig {
+                task: Task::by_name("push1").unwrap(),
+                ..overlapping.clone()
+            },
+            DatasetConfig {
+                hand: HandPlacement::ClearOfPucks,
+                ..overlapping.clone()
             },
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");

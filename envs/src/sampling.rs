@@ -3,8 +3,9 @@
 //! configuration is possible), so accepted samples are uniform over the feasible set instead of piling
 //! up on a boundary:
 //!
-//! * Push: pucks at least 8 cm apart (they cannot interpenetrate) and clear of the hand, unless
-//!   [`HandPlacement::Independent`] asks for the reference's independent hand.
+//! * Push: pucks at least 8 cm apart (they cannot interpenetrate) unless [`PuckSpacing::MayOverlap`]
+//!   asks otherwise, and clear of the hand unless [`HandPlacement::Independent`] asks for the
+//!   reference's independent hand.
 //! * Pickup: the object is on the table with probability 0.8, else held in the hand; a hand low enough
 //!   to reach the table keeps its fingers out of a resting object.
 //! * Door: the hand stays on the handle side of the door, clear of the panel and the handle.
@@ -62,15 +63,37 @@ impl HandPlacement {
     }
 }
 
+/// How a Push sample places the pucks relative to one another.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PuckSpacing {
+    /// At least 8 cm apart, as physics requires (the reference separates them too). This makes the
+    /// pucks' positions dependent (on push3 obj1_x and obj2_x correlate at about -0.2).
+    Apart,
+    /// Each puck independent of the others, so pucks may interpenetrate: such samples must be posed
+    /// with [`crate::Env::pose_factors`], not simulated.
+    MayOverlap,
+}
+
+impl PuckSpacing {
+    /// The name stored in a dataset's `puck_spacing` array.
+    pub fn name(self) -> &'static str {
+        match self {
+            PuckSpacing::Apart => "apart",
+            PuckSpacing::MayOverlap => "may_overlap",
+        }
+    }
+}
+
 /// Draws one factor vector in raw units (the task's factor order), feasible unless `hand` is
-/// [`HandPlacement::Independent`].
+/// [`HandPlacement::Independent`] or `pucks` is [`PuckSpacing::MayOverlap`].
 pub fn sample_factors(
     task: &Task,
     rng: &mut impl Rng,
     hand: HandPlacement,
+    pucks: PuckSpacing,
 ) -> Result<Vec<f32>, EnvError> {
     let mut f: Vec<f64> = match task.family {
-        Family::Push { pucks } => push(rng, pucks, hand)?,
+        Family::Push { pucks: n } => push(rng, n, hand, pucks)?,
         Family::Pickup => pickup(rng)?,
         Family::Door => {
             let angle = f64::from(rng.gen_range(DOOR_ANGLE_RANGE.0..=DOOR_ANGLE_RANGE.1));
@@ -92,6 +115,7 @@ fn push(
     rng: &mut impl Rng,
     pucks: usize,
     hand_placement: HandPlacement,
+    spacing: PuckSpacing,
 ) -> Result<Vec<f64>, EnvError> {
     let b = scene::PUSH_HAND_BOX;
     let hand_clearance = scene::PUCK_RADIUS + scene::PUSH_HAND_RADIUS + 0.005;
@@ -101,9 +125,10 @@ fn push(
         for _ in 0..pucks {
             for _ in 0..MAX_ATTEMPTS {
                 let p = [uniform(rng, [-0.15, 0.15]), uniform(rng, [0.5, 0.7])];
-                let clear_of_pucks = placed
-                    .iter()
-                    .all(|q| dist(p, *q) >= scene::PUCK_MIN_DISTANCE + 0.002);
+                let clear_of_pucks = spacing == PuckSpacing::MayOverlap
+                    || placed
+                        .iter()
+                        .all(|q| dist(p, *q) >= scene::PUCK_MIN_DISTANCE + 0.002);
                 if clear_of_pucks {
                     placed.push(p);
                     break;
@@ -226,7 +251,13 @@ mod tests {
         for task in &TASKS {
             let specs = task.factors();
             for _ in 0..300 {
-                let f = sample_factors(task, &mut rng, HandPlacement::ClearOfPucks).unwrap();
+                let f = sample_factors(
+                    task,
+                    &mut rng,
+                    HandPlacement::ClearOfPucks,
+                    PuckSpacing::Apart,
+                )
+                .unwrap();
                 assert_eq!(f.len(), specs.len());
                 for (v, s) in f.iter().zip(&specs) {
                     assert!(
@@ -268,7 +299,7 @@ mod tests {
         let mut touching = |hand| {
             (0..2000)
                 .filter(|_| {
-                    let f: Vec<f64> = sample_factors(task, &mut rng, hand)
+                    let f: Vec<f64> = sample_factors(task, &mut rng, hand, PuckSpacing::Apart)
                         .unwrap()
                         .into_iter()
                         .map(f64::from)
@@ -284,13 +315,39 @@ mod tests {
     }
 
     #[test]
+    fn pucks_overlap_only_when_asked() {
+        let task = Task::by_name("push3").unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+        let mut closest = |spacing| {
+            (0..2000)
+                .map(|_| {
+                    let f = sample_factors(task, &mut rng, HandPlacement::Independent, spacing)
+                        .unwrap();
+                    let puck = |i: usize| [f64::from(f[2 + 2 * i]), f64::from(f[3 + 2 * i])];
+                    dist(puck(0), puck(1))
+                        .min(dist(puck(0), puck(2)))
+                        .min(dist(puck(1), puck(2)))
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        assert!(closest(PuckSpacing::Apart) >= scene::PUCK_MIN_DISTANCE);
+        assert!(closest(PuckSpacing::MayOverlap) < 0.01);
+    }
+
+    #[test]
     fn pickup_holds_the_object_about_a_fifth_of_the_time() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let task = Task::by_name("pickup").unwrap();
         let n = 4000;
         let held = (0..n)
             .filter(|_| {
-                sample_factors(task, &mut rng, HandPlacement::ClearOfPucks).unwrap()[3]
+                sample_factors(
+                    task,
+                    &mut rng,
+                    HandPlacement::ClearOfPucks,
+                    PuckSpacing::Apart,
+                )
+                .unwrap()[3]
                     > scene::PICKUP_OBJECT_REST_Z + 0.005
             })
             .count();

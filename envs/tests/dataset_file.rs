@@ -4,7 +4,7 @@ use std::path::Path;
 
 use wsc_envs::dataset::{self, DatasetConfig};
 use wsc_envs::npz::{read_npz, write_npz, NpyArray, NpyData};
-use wsc_envs::sampling::HandPlacement;
+use wsc_envs::sampling::{HandPlacement, PuckSpacing};
 use wsc_envs::Task;
 
 fn generated(dir: &Path) -> std::path::PathBuf {
@@ -15,6 +15,7 @@ fn generated(dir: &Path) -> std::path::PathBuf {
         noise: 0.0,
         seed: 1,
         hand: HandPlacement::ClearOfPucks,
+        train_pucks: PuckSpacing::Apart,
     };
     dataset::generate(&config, dir, |_, _, _| {}).unwrap().train
 }
@@ -46,6 +47,7 @@ fn an_independent_hand_is_posed_exactly_and_recorded() {
         noise: 0.0,
         seed: 2,
         hand: HandPlacement::Independent,
+        train_pucks: PuckSpacing::Apart,
     };
     let summary = dataset::generate(&config, dir.path(), |_, _, _| {}).unwrap();
     assert_eq!(summary.max_correction, 0.0, "posed, not settled");
@@ -55,6 +57,44 @@ fn an_independent_hand_is_posed_exactly_and_recorded() {
         NpyData::Str(vec!["independent".into()])
     );
     assert_eq!(dataset::load(&summary.train).unwrap().len(), 24);
+}
+
+#[test]
+fn overlapping_pucks_are_in_the_training_set_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = DatasetConfig {
+        task: Task::by_name("push3").unwrap(),
+        images: 30,
+        pairs: 40,
+        noise: 0.0,
+        seed: 3,
+        hand: HandPlacement::Independent,
+        train_pucks: PuckSpacing::MayOverlap,
+    };
+    let summary = dataset::generate(&config, dir.path(), |_, _, _| {}).unwrap();
+    assert_eq!(summary.max_correction, 0.0, "posed, not settled");
+    let closest_pucks = |path: &Path| {
+        let d = dataset::load(path).unwrap();
+        (0..d.len())
+            .map(|i| {
+                let f = &d.factors[i * 8..(i + 1) * 8];
+                let gap = |a: usize, b: usize| {
+                    (f[2 + 2 * a] - f[2 + 2 * b]).hypot(f[3 + 2 * a] - f[3 + 2 * b])
+                };
+                gap(0, 1).min(gap(0, 2)).min(gap(1, 2))
+            })
+            .fold(f32::INFINITY, f32::min)
+    };
+    // Pucks are 8 cm wide: closer than that they interpenetrate.
+    assert!(closest_pucks(&summary.train) < 0.05);
+    assert!(closest_pucks(&summary.eval) >= 0.08);
+    for (path, spacing) in [(&summary.train, "may_overlap"), (&summary.eval, "apart")] {
+        let arrays = read_npz(std::fs::File::open(path).unwrap()).unwrap();
+        assert_eq!(
+            arrays["puck_spacing"].data,
+            NpyData::Str(vec![spacing.into()])
+        );
+    }
 }
 
 /// Rewrites `path` with `change` applied to its arrays, then returns the load error.

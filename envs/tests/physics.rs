@@ -3,7 +3,7 @@
 use std::collections::BTreeSet;
 
 use rand::SeedableRng;
-use wsc_envs::sampling::HandPlacement;
+use wsc_envs::sampling::{HandPlacement, PuckSpacing};
 use wsc_envs::{Env, EnvError, Task, TASKS};
 
 fn env(name: &str) -> Env {
@@ -155,9 +155,13 @@ fn staged_factors_are_achieved_and_visible() {
         let mut e = Env::new(task).unwrap();
         let mut images = Vec::new();
         for _ in 0..4 {
-            let commanded =
-                wsc_envs::sampling::sample_factors(task, &mut rng, HandPlacement::ClearOfPucks)
-                    .unwrap();
+            let commanded = wsc_envs::sampling::sample_factors(
+                task,
+                &mut rng,
+                HandPlacement::ClearOfPucks,
+                PuckSpacing::Apart,
+            )
+            .unwrap();
             let achieved = e.set_factors(&commanded).unwrap();
             for (i, (c, a)) in commanded.iter().zip(&achieved).enumerate() {
                 assert!(

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use wsc_envs::dataset::{self, DatasetConfig, Phase};
-use wsc_envs::sampling::HandPlacement;
+use wsc_envs::sampling::{HandPlacement, PuckSpacing};
 use wsc_envs::{Family, Task};
 
 #[derive(Debug, clap::Args)]
@@ -35,6 +35,11 @@ pub struct Args {
     /// physically possible (this makes hand and puck positions dependent).
     #[arg(long)]
     hand_clear_of_pucks: bool,
+    /// Push tasks with two or more pucks: draw each training puck independently of the others, so pucks
+    /// may interpenetrate in training images (posed without physics). Kept apart, their positions are
+    /// dependent, which the rank-pairing model cannot represent; the eval set keeps them apart.
+    #[arg(long)]
+    overlapping_pucks: bool,
     /// Output folder (created if missing).
     #[arg(long)]
     out: PathBuf,
@@ -60,6 +65,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             HandPlacement::ClearOfPucks
         } else {
             HandPlacement::default_for(task)
+        },
+        train_pucks: if args.overlapping_pucks {
+            PuckSpacing::MayOverlap
+        } else {
+            PuckSpacing::Apart
         },
     };
     config.validate()?;
