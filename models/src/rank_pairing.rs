@@ -25,6 +25,8 @@ pub struct Encoder {
     precision: Precision,
 }
 
+/// Four convolutions, 48 -> 24 -> 12 -> 6 -> 3; the last (on 6x6 images) forms its weight gradient
+/// as one matrix product (see [`SnConv::with_weight_gradient_by_matmul`]).
 fn conv_stack(path: &nn::Path, channels: [i64; 4]) -> Vec<SnConv> {
     let mut inputs = 3;
     channels
@@ -33,7 +35,11 @@ fn conv_stack(path: &nn::Path, channels: [i64; 4]) -> Vec<SnConv> {
         .map(|(i, &c)| {
             let conv = SnConv::new(path / format!("conv{i}"), inputs, c);
             inputs = c;
-            conv
+            if i == channels.len() - 1 {
+                conv.with_weight_gradient_by_matmul()
+            } else {
+                conv
+            }
         })
         .collect()
 }
@@ -162,6 +168,8 @@ pub struct Generator {
     deconv2: (Tensor, Tensor),
     bn4: nn::BatchNorm,
     deconv3: (Tensor, Tensor),
+    /// Where each weight of the sub-pixel form of `deconv3` comes from (see [`SubPixel`]).
+    deconv3_subpixel: SubPixel,
     precision: Precision,
 }
 
@@ -206,6 +214,7 @@ impl Generator {
             deconv2: deconv(&(&path / "deconv2"), 32, 16, 3),
             bn4: nn::batch_norm2d(&path / "bn4", 16, batch_norm_config()),
             deconv3: deconv(&(&path / "deconv3"), 16, 3, 6),
+            deconv3_subpixel: SubPixel::new(16, 3, 6, 4, 1, path.device()),
             precision,
         }
     }
@@ -255,7 +264,90 @@ impl Generator {
             .deconv(&h, &self.deconv2, 2, 1)
             .leaky_relu_with_slope(LEAK)
             .apply_t(&self.bn4, train);
-        self.deconv(&h, &self.deconv3, 4, 0).sigmoid()
+        let out = self
+            .deconv3_subpixel
+            .apply(&p.cast(&h), &p.cast(&self.deconv3.0));
+        (p.uncast(out) + self.deconv3.1.view([1, -1, 1, 1])).sigmoid()
+    }
+}
+
+/// A transposed convolution with a 3-tap sub-pixel form, computed as that form: a stride-1 3x3
+/// convolution with `outputs * stride^2` channels, one per output channel and phase (the position of
+/// an output pixel within its stride x stride block), then a pixel shuffle. The result is the
+/// transposed convolution's, the same products summed in another order.
+///
+/// Output pixel `y = stride * q + r` of a transposed convolution gets input pixel `q + t` through kernel
+/// tap `r + padding - stride * t`; for the generator's last layer (k6 s4, padding 1, 12 -> 48) every tap
+/// has t in {-1, 0, 1}, so each phase is a 3x3 convolution whose unused taps are zero. oneDNN runs the
+/// transposed form, which has only 3 output channels, at a few GFLOP/s: this one took the layer's
+/// forward + backward from 5.1 to 2.7 ms for 64 images in PyTorch on one thread (bench/RESULTS.md).
+#[derive(Debug)]
+struct SubPixel {
+    /// For each weight of the 3x3 convolution, its index in the flattened transposed-convolution
+    /// weight, or that weight's length for a zero.
+    index: Tensor,
+    stride: i64,
+}
+
+impl SubPixel {
+    /// Weights (inputs, outputs, kernel, kernel), as libtorch lays out transposed convolutions.
+    fn new(
+        inputs: i64,
+        outputs: i64,
+        kernel: i64,
+        stride: i64,
+        padding: i64,
+        device: Device,
+    ) -> Self {
+        let zero = inputs * outputs * kernel * kernel;
+        let tap = |phase: i64, t: i64| {
+            let k = phase + padding - stride * t;
+            (0..kernel).contains(&k).then_some(k)
+        };
+        let mut index = Vec::with_capacity((outputs * stride * stride * inputs * 9) as usize);
+        for o in 0..outputs {
+            for ry in 0..stride {
+                for rx in 0..stride {
+                    for c in 0..inputs {
+                        for ty in -1..=1 {
+                            for tx in -1..=1 {
+                                index.push(match (tap(ry, ty), tap(rx, tx)) {
+                                    (Some(ky), Some(kx)) => {
+                                        ((c * outputs + o) * kernel + ky) * kernel + kx
+                                    }
+                                    _ => zero,
+                                });
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(
+            index.iter().filter(|&&i| i != zero).count() as i64,
+            zero,
+            "every kernel tap has t in -1..=1"
+        );
+        Self {
+            index: Tensor::from_slice(&index)
+                .view([outputs * stride * stride, inputs, 3, 3])
+                .to_device(device),
+            stride,
+        }
+    }
+
+    /// The transposed convolution of `x` (channels-last) with `weight`, without bias; channels-last.
+    fn apply(&self, x: &Tensor, weight: &Tensor) -> Tensor {
+        let padded = Tensor::cat(
+            &[
+                weight.reshape([-1]),
+                weight.new_zeros([1], (weight.kind(), weight.device())),
+            ],
+            0,
+        );
+        let phases = channels_last(&padded.take(&self.index));
+        x.conv2d(&phases, None::<Tensor>, [1, 1], [1, 1], [1, 1], 1)
+            .pixel_shuffle(self.stride)
     }
 }
 
@@ -657,6 +749,26 @@ mod tests {
                 "cosine {cosine} for a gradient of shape {:?}",
                 g32.size()
             );
+        }
+    }
+
+    #[test]
+    fn the_subpixel_form_is_the_transposed_convolution() {
+        tch::manual_seed(3);
+        let x = channels_last(&Tensor::randn([2, 16, 12, 12], (Kind::Float, Device::Cpu)))
+            .set_requires_grad(true);
+        let w = Tensor::randn([16, 3, 6, 6], (Kind::Float, Device::Cpu)).set_requires_grad(true);
+        let direct = x.conv_transpose2d(&w, None::<Tensor>, [4, 4], [1, 1], [0, 0], 1, [1, 1]);
+        let subpixel = SubPixel::new(16, 3, 6, 4, 1, Device::Cpu).apply(&x, &w);
+        assert_eq!(subpixel.size(), [2, 3, 48, 48]);
+        let largest = |t: &Tensor| t.abs().max().double_value(&[]);
+        assert!(largest(&(&direct - &subpixel)) < 1e-5 * largest(&direct));
+        let g = Tensor::randn([2, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let grads = |y: &Tensor| {
+            Tensor::run_backward(&[(y * &g).sum(Kind::Float)], &[&x, &w], false, false)
+        };
+        for (a, b) in grads(&direct).iter().zip(&grads(&subpixel)) {
+            assert!(largest(&(a - b)) < 1e-5 * largest(a));
         }
     }
 

@@ -67,6 +67,9 @@ pub struct DisentangleArgs {
     /// Also time wsc with bf16 convolutions and products.
     #[arg(long)]
     bf16: bool,
+    /// Rounds alternating the implementations; the table has the medians.
+    #[arg(long, default_value_t = 1)]
+    rounds: usize,
 }
 
 #[derive(Debug, clap::Args)]
@@ -199,8 +202,8 @@ fn disentangle(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
     use tch::{Device, Kind, Tensor};
     use wsc_models::compute::Precision;
     use wsc_models::rank_pairing::{RankPairing, RankPairingConfig};
-    if args.iters == 0 || args.factors == 0 {
-        bail!("--iters and --factors must be at least 1");
+    if args.iters == 0 || args.factors == 0 || args.rounds == 0 {
+        bail!("--iters, --factors and --rounds must be at least 1");
     }
     let threads = super::set_torch_threads(args.threads);
     tch::manual_seed(0);
@@ -229,40 +232,68 @@ fn disentangle(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
         "rank-pairing iteration, batch 64 pairs, K = {k}, {threads} threads, {} timed iterations",
         args.iters
     );
-    println!("{:<28} {:>10}", "implementation", "ms/iter");
-    let rust_ms = time(Precision::F32);
-    println!("{:<28} {:>10.1}", "wsc (tch, fp32)", rust_ms);
+    let mut precisions = vec![Precision::F32];
     if args.bf16 {
-        println!(
-            "{:<28} {:>10.1}",
-            "wsc (tch, bf16 products)",
-            time(Precision::Bf16)
-        );
+        precisions.push(Precision::Bf16);
+    }
+    let script_args = [
+        "--iters".to_string(),
+        args.iters.to_string(),
+        "--warmup".into(),
+        DISENTANGLE_WARMUP.to_string(),
+        "--factors".into(),
+        k.to_string(),
+        "--threads".into(),
+        threads.to_string(),
+    ];
+    // Rounds alternate the implementations, so a slow minute of this shared machine hits all of them.
+    let mut wsc_ms: Vec<Vec<f64>> = vec![Vec::new(); precisions.len()];
+    let mut torch_ms = Vec::new();
+    for round in 0..args.rounds {
+        for (times, &precision) in wsc_ms.iter_mut().zip(&precisions) {
+            times.push(time(precision));
+        }
+        if !args.no_baseline {
+            torch_ms.push(torch_baseline(
+                args.python.clone(),
+                "disentangle_step.py",
+                DISENTANGLE_SCRIPT,
+                &script_args,
+            )?);
+        }
+        if args.rounds > 1 {
+            eprintln!("round {} of {} done", round + 1, args.rounds);
+        }
+    }
+    println!(
+        "{:<28} {:>10}  (medians over {} rounds)",
+        "implementation", "ms/iter", args.rounds
+    );
+    let rows: Vec<(&str, f64)> = precisions
+        .iter()
+        .zip(wsc_ms)
+        .map(|(precision, times)| {
+            let name = match precision {
+                Precision::F32 => "wsc (tch, fp32)",
+                Precision::Bf16 => "wsc (tch, bf16 products)",
+            };
+            (name, super::bench_sac::median(times))
+        })
+        .collect();
+    for (name, ms) in &rows {
+        println!("{name:<28} {ms:>10.1}");
     }
     println!(
         "{:<28} {:>10.3}",
         "drawing a batch of pairs",
         batch_draw_ms(k, args.iters)
     );
-    if !args.no_baseline {
-        let script_args = [
-            "--iters".to_string(),
-            args.iters.to_string(),
-            "--warmup".into(),
-            DISENTANGLE_WARMUP.to_string(),
-            "--factors".into(),
-            k.to_string(),
-            "--threads".into(),
-            threads.to_string(),
-        ];
-        let python_ms = torch_baseline(
-            args.python,
-            "disentangle_step.py",
-            DISENTANGLE_SCRIPT,
-            &script_args,
-        )?;
+    if !torch_ms.is_empty() {
+        let python_ms = super::bench_sac::median(torch_ms);
         println!("{:<28} {:>10.1}", "PyTorch from Python, fp32", python_ms);
-        println!("speed-up (PyTorch / wsc): {:.2}x", python_ms / rust_ms);
+        for (name, ms) in &rows {
+            println!("time ratio ({name} / PyTorch): {:.2}", ms / python_ms);
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

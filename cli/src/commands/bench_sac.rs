@@ -100,7 +100,7 @@ fn time_wsc(bytes: &[u8], precision: Precision, updates: usize) -> anyhow::Resul
     Ok([per(fetch + step), per(fetch), per(step)])
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+pub(super) fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
