@@ -57,12 +57,39 @@ fn main() -> ExitCode {
     wsc_node::init_logging();
     wsc_models::compute::keep_freed_memory();
     let cli = Cli::parse();
+    if writes_only_files_and_text(&cli.command) {
+        die_quietly_when_the_reader_goes();
+    }
     match run(cli) {
         Ok(code) => code,
         Err(err) => {
             eprintln!("wsc: error: {err:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Commands without zenoh sessions or child processes of their own.
+fn writes_only_files_and_text(command: &Command) -> bool {
+    matches!(
+        command,
+        Command::Envs(_)
+            | Command::Dataset(_)
+            | Command::Disentangle(_)
+            | Command::Vae(_)
+            | Command::Encode(_)
+            | Command::Eval(_)
+    )
+}
+
+/// Ends the process, as Unix tools end, when whatever reads its output closes the pipe
+/// (`wsc envs --json | head`). Rust ignores SIGPIPE, which turns the next print into a panic with a
+/// backtrace. Commands with zenoh sessions keep ignoring it: a peer closing a socket must not kill a
+/// router or a monitor.
+fn die_quietly_when_the_reader_goes() {
+    // SAFETY: sets the default disposition; no handler of ours runs.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
 

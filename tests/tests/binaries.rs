@@ -129,3 +129,24 @@ fn wsc_answers_help() {
         assert!(text.contains(command), "{text}");
     }
 }
+
+#[test]
+fn a_closed_output_pipe_ends_wsc_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    // The reading end closes before wsc (which loads libtorch first) can print anything.
+    let mut child = Command::new(workspace_binary("wsc"))
+        .args(["envs", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(
+        out.status.success() || out.status.signal() == Some(libc::SIGPIPE),
+        "{:?}: {err}",
+        out.status
+    );
+}

@@ -39,7 +39,7 @@ pub struct Args {
     #[arg(long)]
     threads: Option<i32>,
     /// Convolutions and products in bfloat16 (AMX on CPUs that have it; fp32 master weights,
-    /// BatchNorm, losses and Adam): about 0.55x the fp32 iteration time here (bench/RESULTS.md), its
+    /// BatchNorm, losses and Adam): about half the fp32 iteration time here (bench/RESULTS.md), its
     /// effect on the Pearson numbers in results/representation.md. The saved encoder is fp32 either way.
     #[arg(long)]
     bf16: bool,
