@@ -272,12 +272,12 @@ fn disentangle(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
     let rows: Vec<(&str, f64)> = precisions
         .iter()
         .zip(wsc_ms)
-        .map(|(precision, times)| {
+        .map(|(precision, mut times)| {
             let name = match precision {
                 Precision::F32 => "wsc (tch, fp32)",
                 Precision::Bf16 => "wsc (tch, bf16 products)",
             };
-            (name, super::bench_sac::median(times))
+            (name, median(&mut times))
         })
         .collect();
     for (name, ms) in &rows {
@@ -289,7 +289,7 @@ fn disentangle(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
         batch_draw_ms(k, args.iters)
     );
     if !torch_ms.is_empty() {
-        let python_ms = super::bench_sac::median(torch_ms);
+        let python_ms = median(&mut torch_ms);
         println!("{:<28} {:>10.1}", "PyTorch from Python, fp32", python_ms);
         for (name, ms) in &rows {
             println!("time ratio ({name} / PyTorch): {:.2}", ms / python_ms);
@@ -404,7 +404,8 @@ fn env(args: EnvArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn median(values: &mut [f64]) -> f64 {
+/// The middle value (the upper one of an even count): the figure every benchmark here reports.
+pub(super) fn median(values: &mut [f64]) -> f64 {
     values.sort_by(f64::total_cmp);
     values[values.len() / 2]
 }

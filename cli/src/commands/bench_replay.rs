@@ -9,6 +9,8 @@ use anyhow::bail;
 use wsc_envs::Task;
 use wsc_proto::messages::{ActorId, Episode, SampleKind, SampleRequest, IMAGE_BYTES};
 use wsc_proto::WireMessage;
+
+use super::bench::median;
 use wsc_replay::config::{LimiterConfig, ReplayConfig};
 use wsc_replay::server::{Insert, Replay};
 
@@ -51,11 +53,6 @@ fn episode(index: u64, latents: usize) -> Episode {
         factors: vec![0.0; states * 4],
         observation_latents: (0..states * latents).map(|i| (i % 13) as f32).collect(),
     }
-}
-
-fn median_ms(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2] * 1e3
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -120,9 +117,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             encode.push(t.elapsed().as_secs_f64());
             std::hint::black_box(bytes);
         }
-        results.push((with_images, median_ms(sample), median_ms(encode)));
+        results.push((
+            with_images,
+            median(&mut sample) * 1e3,
+            median(&mut encode) * 1e3,
+        ));
     }
-    let insert_ms = median_ms(insert);
+    let insert_ms = median(&mut insert) * 1e3;
     println!(
         "replay at {} transitions, push1 episodes (50 steps, 256-d latents), median of {} reps",
         replay.stored_transitions(),

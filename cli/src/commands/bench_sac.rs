@@ -14,6 +14,8 @@ use wsc_models::sac::{Sac, SacConfig};
 use wsc_proto::messages::{SampleReply, TransitionBatch};
 use wsc_proto::WireMessage;
 
+use super::bench::median;
+
 const SCRIPT: &str = include_str!("../../../bench/sac_update.py");
 const WARMUP: usize = 5;
 
@@ -100,11 +102,6 @@ fn time_wsc(bytes: &[u8], precision: Precision, updates: usize) -> anyhow::Resul
     Ok([per(fetch + step), per(fetch), per(step)])
 }
 
-pub(super) fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.batch == 0 || args.updates == 0 || args.rounds == 0 {
         bail!("--batch, --updates and --rounds must be at least 1");
@@ -156,7 +153,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             Precision::F32 => "wsc (tch, decode + tensors + update)",
             Precision::Bf16 => "wsc, precision = \"bf16\"",
         };
-        let m = |i: usize| median(times.iter().map(|t| t[i]).collect());
+        let m = |i: usize| median(&mut times.iter().map(|t| t[i]).collect::<Vec<_>>());
         println!(
             "{name:<38} {:>10.2}  (fetch {:.2} + update {:.2})",
             m(0),
@@ -166,7 +163,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         rows.push((name, m(0)));
     }
     if !torch.is_empty() {
-        let python_ms = median(torch);
+        let python_ms = median(&mut torch);
         println!(
             "{:<38} {:>10.2}",
             "PyTorch from Python (numpy batch), f32", python_ms
