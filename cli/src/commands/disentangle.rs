@@ -24,6 +24,7 @@ pub struct Args {
     /// Training iterations in total (the paper trains 1e5).
     #[arg(long, default_value_t = 100_000)]
     iters: u64,
+    /// Seed of the initial weights, the batches of pairs drawn and the generator's codes.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Continue from OUT/checkpoint up to --iters (same --seed and data).

@@ -29,6 +29,7 @@ pub struct Args {
     /// Latent size.
     #[arg(long, default_value_t = 256)]
     latents: i64,
+    /// Seed of the initial weights, the held-out split, the batches and the latent noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Torch intra-op threads [default: all cores].
