@@ -9,10 +9,10 @@ use anyhow::bail;
 use wsc_envs::Task;
 use wsc_proto::messages::{ActorId, Episode, SampleKind, SampleRequest, IMAGE_BYTES};
 use wsc_proto::WireMessage;
-
-use super::bench::median;
 use wsc_replay::config::{LimiterConfig, ReplayConfig};
 use wsc_replay::server::{Insert, Replay};
+
+use super::bench::median;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
