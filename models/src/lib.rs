@@ -5,6 +5,7 @@
 //! * [`spectral_norm`]: spectral normalisation with a persistent power iteration (libtorch has none).
 //! * [`disentangle`]: the `wsc disentangle` training run: evaluation, checkpoints, outputs.
 //! * [`compute`]: channels-last layouts and bf16 arithmetic for the heavy operations.
+//! * [`conv_leaky`]: the stacks' convolution + leaky ReLU as one autograd node (C++, `csrc/`).
 //! * [`adam`]: Adam whose state can be checkpointed, so training resumes exactly.
 //! * [`metrics`]: Pearson correlations between latents and factors.
 //! * [`sac`]: soft actor-critic (twin Q, automatic entropy, tanh-Gaussian policy) with checkpoints.
@@ -21,6 +22,7 @@
 
 pub mod adam;
 pub mod compute;
+pub mod conv_leaky;
 pub mod disentangle;
 pub mod init;
 pub mod metrics;

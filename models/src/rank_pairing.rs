@@ -26,7 +26,7 @@ pub struct Encoder {
 }
 
 /// Four convolutions, 48 -> 24 -> 12 -> 6 -> 3; the last (on 6x6 images) forms its weight gradient
-/// as one matrix product (see [`SnConv::with_weight_gradient_by_matmul`]).
+/// as a convolution over the batch (see [`SnConv::with_weight_gradient_by_convolution`]).
 fn conv_stack(path: &nn::Path, channels: [i64; 4]) -> Vec<SnConv> {
     let mut inputs = 3;
     channels
@@ -36,7 +36,7 @@ fn conv_stack(path: &nn::Path, channels: [i64; 4]) -> Vec<SnConv> {
             let conv = SnConv::new(path / format!("conv{i}"), inputs, c);
             inputs = c;
             if i == channels.len() - 1 {
-                conv.with_weight_gradient_by_matmul()
+                conv.with_weight_gradient_by_convolution()
             } else {
                 conv
             }
@@ -44,14 +44,14 @@ fn conv_stack(path: &nn::Path, channels: [i64; 4]) -> Vec<SnConv> {
         .collect()
 }
 
-/// The conv stack, flattened. In bf16 the activations between the convolutions stay bf16 (as CPU
-/// autocast keeps them): casting every conv output to fp32 and back cost two passes over each
-/// activation and its gradient, and the leaky ReLUs ran on twice the bytes.
+/// The conv stack with its leaky ReLUs, flattened. In bf16 the activations between the convolutions
+/// stay bf16 (as CPU autocast keeps them): casting every conv output to fp32 and back cost two passes
+/// over each activation and its gradient, and the leaky ReLUs ran on twice the bytes.
 fn run_convs(convs: &[SnConv], x: &Tensor, train: bool, precision: Precision) -> Tensor {
     convs
         .iter()
         .fold(precision.cast(&channels_last(x)), |h, c| {
-            c.forward(&h, train, precision).leaky_relu_with_slope(LEAK)
+            c.forward_leaky(&h, train, precision, LEAK)
         })
         .flatten(1, -1)
 }

@@ -6,6 +6,7 @@
 use tch::{nn, Kind, Tensor};
 
 use crate::compute::{channels_last, Precision};
+use crate::conv_leaky::{conv_leaky, WeightGradient};
 use crate::init::glorot_uniform;
 
 /// A weight of shape `(out, ...)` under spectral normalisation, viewed as an `out x rest` matrix.
@@ -97,12 +98,13 @@ impl SnLinear {
     }
 }
 
-/// A spectrally normalised 4x4, stride-2 convolution with TF "SAME" padding (48 -> 24 -> 12 -> 6 -> 3).
+/// A spectrally normalised 4x4, stride-2 convolution with TF "SAME" padding (48 -> 24 -> 12 -> 6 -> 3),
+/// followed by the leaky ReLU every stack puts after it, computed as one node (see [`conv_leaky`]).
 #[derive(Debug)]
 pub struct SnConv {
     weight: SpectralWeight,
     bias: Tensor,
-    weight_gradient_by_matmul: bool,
+    weight_gradient: WeightGradient,
 }
 
 impl SnConv {
@@ -120,61 +122,38 @@ impl SnConv {
         Self {
             weight,
             bias,
-            weight_gradient_by_matmul: false,
+            weight_gradient: WeightGradient::Native,
         }
     }
 
-    /// In bf16, forms the weight gradient as one product of the output gradient with the input's
-    /// patches instead of oneDNN's backward-weights kernel, which runs at under 0.1 TFLOP/s on small
-    /// images: for the discriminator's last layer (128 -> 128 channels, 6x6 -> 3x3, 256 images) the
-    /// layer's forward + backward went from 21.8 to 13.5 ms on one thread in PyTorch, though the
-    /// forward now also computes that product (bench/RESULTS.md). Slower on larger images, where the
-    /// patches are many (4x the input).
-    pub fn with_weight_gradient_by_matmul(mut self) -> Self {
-        self.weight_gradient_by_matmul = true;
+    /// In bf16, forms the weight gradient as a forward convolution over the batch instead of oneDNN's
+    /// backward-weights kernel (see [`WeightGradient::ByConvolution`]): for the discriminator's last
+    /// layer (128 -> 128 channels, 6x6 -> 3x3, 256 images) forward + backward take 7.0 to 7.6 ms against
+    /// 12.3 to 12.9 ms with oneDNN's kernel (bench/RESULTS.md). Slower on larger images.
+    pub fn with_weight_gradient_by_convolution(mut self) -> Self {
+        self.weight_gradient = WeightGradient::ByConvolution;
         self
     }
 
-    /// `x` should be channels-last (see [`channels_last`]); so is the output, which stays in the
+    /// `leaky_relu(conv(x), slope)`. `x` should be channels-last; so is the output, which stays in the
     /// layer's precision so that a stack of convolutions casts only at its input (the dense layer after
     /// it returns fp32).
-    pub fn forward(&self, x: &Tensor, train: bool, precision: Precision) -> Tensor {
+    pub fn forward_leaky(
+        &self,
+        x: &Tensor,
+        train: bool,
+        precision: Precision,
+        slope: f64,
+    ) -> Tensor {
         let weight = precision.cast(&channels_last(&self.weight.normalised(train)));
         let bias = precision.cast(&self.bias);
         let x = precision.cast(x);
-        // For k = 4, s = 2 and an even input, SAME pads one pixel on each side.
-        let conv = |w: &Tensor, b: Option<&Tensor>| x.conv2d(w, b, [2, 2], [1, 1], [1, 1], 1);
-        if !(self.weight_gradient_by_matmul
-            && precision == Precision::Bf16
-            && weight.requires_grad())
-        {
-            return conv(&weight, Some(&bias));
-        }
-        // The convolution gives the value and the input's gradient; a product that adds exactly zero
-        // gives the weight's. The bias is added apart, so the convolution's backward forms no weight
-        // or bias gradient at all.
-        let out = conv(&weight.detach(), None) + bias.view([1, -1, 1, 1]);
-        let (n, o) = (x.size()[0], weight.size()[0]);
-        let side = out.size()[2];
-        let product = patches(&x.detach())
-            .matmul(&weight.permute([0, 2, 3, 1]).reshape([o, -1]).tr())
-            .view([n, side, side, o])
-            .permute([0, 3, 1, 2]);
-        out + (&product - product.detach())
+        let weight_gradient = match precision {
+            Precision::Bf16 => self.weight_gradient,
+            Precision::F32 => WeightGradient::Native,
+        };
+        conv_leaky(&x, &weight, &bias, slope, weight_gradient)
     }
-}
-
-/// The 4x4 stride-2 SAME patches of a channels-last `x` (N, C, H, W), one row per output pixel,
-/// (kernel row, kernel column, channel) along it: the layout of a channels-last weight's rows.
-fn patches(x: &Tensor) -> Tensor {
-    let k = SnConv::KERNEL;
-    let channels = x.size()[1];
-    let padded = x.permute([0, 2, 3, 1]).constant_pad_nd([0, 0, 1, 1, 1, 1]);
-    padded
-        .unfold(1, k, 2)
-        .unfold(2, k, 2)
-        .permute([0, 1, 2, 4, 5, 3])
-        .reshape([-1, k * k * channels])
 }
 
 #[cfg(test)]
@@ -217,58 +196,18 @@ mod tests {
     }
 
     #[test]
-    fn the_weight_gradient_by_matmul_is_the_convolutions() {
-        tch::manual_seed(2);
-        let vs = nn::VarStore::new(Device::Cpu);
-        let plain = SnConv::new(vs.root() / "c", 16, 32);
-        let by_matmul = SnConv {
-            weight: SpectralWeight {
-                weight: plain.weight.weight.shallow_clone(),
-                u: plain.weight.u.shallow_clone(),
-                v: plain.weight.v.shallow_clone(),
-            },
-            bias: plain.bias.shallow_clone(),
-            weight_gradient_by_matmul: true,
-        };
-        let x = channels_last(&Tensor::randn([8, 16, 6, 6], (Kind::Float, Device::Cpu)))
-            .set_requires_grad(true);
-        let g = Tensor::randn([8, 32, 3, 3], (Kind::Float, Device::Cpu));
-        let run = |conv: &SnConv| {
-            let y = conv
-                .forward(&x, false, Precision::Bf16)
-                .to_kind(Kind::Float);
-            let grads = Tensor::run_backward(
-                &[(&y * &g).sum(Kind::Float)],
-                &[&x, &conv.weight.weight, &conv.bias],
-                false,
-                false,
-            );
-            (y, grads)
-        };
-        let ((y1, g1), (y2, g2)) = (run(&plain), run(&by_matmul));
-        let relative = |a: &Tensor, b: &Tensor| {
-            (a - b).abs().max().double_value(&[]) / a.abs().max().double_value(&[])
-        };
-        // bf16 results rounded in other places: within a few of its 2^-8 steps.
-        assert!(relative(&y1, &y2) < 2e-2, "output {}", relative(&y1, &y2));
-        for (name, (a, b)) in ["input", "weight", "bias"].iter().zip(g1.iter().zip(&g2)) {
-            assert!(relative(a, b) < 2e-2, "{name} gradient {}", relative(a, b));
-        }
-    }
-
-    #[test]
     fn evaluation_leaves_the_estimate_untouched() {
         tch::manual_seed(1);
         let vs = nn::VarStore::new(Device::Cpu);
         let conv = SnConv::new(vs.root() / "c", 3, 8);
         let x = Tensor::rand([2, 3, 48, 48], (Kind::Float, Device::Cpu));
         let before = conv.weight.sigma();
-        let a = conv.forward(&x, false, Precision::F32);
-        let b = conv.forward(&x, false, Precision::F32);
+        let a = conv.forward_leaky(&x, false, Precision::F32, 0.2);
+        let b = conv.forward_leaky(&x, false, Precision::F32, 0.2);
         assert!(a.equal(&b));
         assert_eq!(before, conv.weight.sigma());
         assert_eq!(a.size(), [2, 8, 24, 24]);
-        let _ = conv.forward(&x, true, Precision::F32);
+        let _ = conv.forward_leaky(&x, true, Precision::F32, 0.2);
         assert_ne!(before, conv.weight.sigma());
     }
 }

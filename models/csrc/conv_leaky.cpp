@@ -1,0 +1,199 @@
+// A 4x4 stride-2 SAME convolution followed by a leaky ReLU as one autograd function, for the
+// spectrally normalised convolution stacks (models/src/conv_leaky.rs says what it saves). libtorch's C
+// API, which tch binds, has neither the fused kernel nor a way to define an autograd function.
+//
+// Forward: oneDNN's convolution with the leaky ReLU as a post-op (`mkldnn::_convolution_pointwise`,
+// the fused kernel libtorch registers for its CPU compiler), so the activation costs no pass of its own.
+// Backward: the leaky ReLU's mask applied to the incoming gradient (read off the saved output: for a
+// positive slope, y > 0 exactly where the convolution's output is > 0), then libtorch's convolution
+// backward for the input and weight gradients that are needed, and the bias gradient as a sum.
+
+#include <ATen/ATen.h>
+#include <ATen/Parallel.h>
+#include <ATen/core/dispatch/Dispatcher.h>
+#include <torch/csrc/autograd/custom_function.h>
+
+#include <immintrin.h>
+
+// GCC 12 reports its own intrinsics' `_mm512_undefined_*` placeholders as maybe uninitialised once
+// inlined here (a false positive of the compiler's headers).
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+
+#include <cstdint>
+#include <algorithm>
+#include <cstring>
+#include <string>
+
+namespace {
+
+using torch::autograd::AutogradContext;
+using torch::autograd::tensor_list;
+
+constexpr int64_t kStride = 2;
+constexpr int64_t kPadding = 1;
+
+at::Tensor convolution_with_leaky_relu(const at::Tensor& x, const at::Tensor& w, const at::Tensor& b,
+                                       double slope) {
+  static const auto op =
+      c10::Dispatcher::singleton().findSchemaOrThrow("mkldnn::_convolution_pointwise", "");
+  std::vector<c10::IValue> stack;
+  stack.reserve(10);
+  stack.emplace_back(x);
+  stack.emplace_back(w);
+  stack.emplace_back(b);
+  stack.emplace_back(std::vector<int64_t>{kPadding, kPadding});
+  stack.emplace_back(std::vector<int64_t>{kStride, kStride});
+  stack.emplace_back(std::vector<int64_t>{1, 1});
+  stack.emplace_back(int64_t{1});
+  stack.emplace_back(std::string("leaky_relu"));
+  c10::List<std::optional<at::Scalar>> scalars;
+  scalars.push_back(at::Scalar(slope));
+  stack.emplace_back(scalars);
+  stack.emplace_back(c10::IValue());
+  op.callBoxed(&stack);
+  return stack[0].toTensor();
+}
+
+// g * (y > 0 ? 1 : slope) over bf16 values, 32 at a time; y > 0 compares the raw bits as signed
+// 16-bit integers (positive bf16 values are exactly the positive integers).
+__attribute__((target("avx512f,avx512bw,avx512bf16"))) void leaky_mask_bf16_avx512(
+    const uint16_t* g, const uint16_t* y, uint16_t* out, int64_t n, float slope) {
+  const __m512 s = _mm512_set1_ps(slope);
+  const __m512i zero = _mm512_setzero_si512();
+  int64_t i = 0;
+  for (; i + 32 <= n; i += 32) {
+    const __m512i gv = _mm512_loadu_si512(g + i);
+    const __m512i yv = _mm512_loadu_si512(y + i);
+    const __mmask32 positive = _mm512_cmpgt_epi16_mask(yv, zero);
+    const __m512 lo = _mm512_cvtpbh_ps((__m256bh)_mm512_castsi512_si256(gv));
+    const __m512 hi = _mm512_cvtpbh_ps((__m256bh)_mm512_extracti64x4_epi64(gv, 1));
+    const __m512i scaled = (__m512i)_mm512_cvtne2ps_pbh(_mm512_mul_ps(hi, s), _mm512_mul_ps(lo, s));
+    _mm512_storeu_si512(out + i, _mm512_mask_blend_epi16(positive, scaled, gv));
+  }
+  for (; i < n; ++i) {
+    if (static_cast<int16_t>(y[i]) > 0) {
+      out[i] = g[i];
+    } else {
+      const float v = c10::BFloat16(g[i], c10::BFloat16::from_bits()) * slope;
+      out[i] = c10::BFloat16(v).x;
+    }
+  }
+}
+
+bool has_avx512_bf16() {
+  static const bool has = __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512bf16");
+  return has;
+}
+
+at::Tensor leaky_relu_mask(const at::Tensor& grad, const at::Tensor& y, double slope) {
+  if (grad.scalar_type() != at::kBFloat16 || y.scalar_type() != at::kBFloat16 ||
+      !has_avx512_bf16() || !y.is_non_overlapping_and_dense()) {
+    return at::leaky_relu_backward(grad, y, slope, true);
+  }
+  const at::Tensor g = grad.strides() == y.strides() ? grad : grad.contiguous(y.suggest_memory_format());
+  if (g.strides() != y.strides()) {
+    return at::leaky_relu_backward(grad, y, slope, true);
+  }
+  at::Tensor out = at::empty_like(y);
+  const auto* gp = reinterpret_cast<const uint16_t*>(g.data_ptr());
+  const auto* yp = reinterpret_cast<const uint16_t*>(y.data_ptr());
+  auto* op = reinterpret_cast<uint16_t*>(out.data_ptr());
+  const float s = static_cast<float>(slope);
+  // Memory-bound: chunks of 64 KiB or more keep the threads' fixed costs small.
+  at::parallel_for(0, y.numel(), 32768, [&](int64_t begin, int64_t end) {
+    leaky_mask_bf16_avx512(gp + begin, yp + begin, op + begin, end - begin, s);
+  });
+  return out;
+}
+
+
+// A channels-last (N, C, H, W) tensor as a channels-last (C, N, H, W) one: memory N,H,W,C to C,H,W,N,
+// one N x C transpose per pixel, in 16 x 16 tiles (ATen's strided copy of this permutation runs at a
+// twentieth of a plain copy's speed).
+at::Tensor swap_batch_and_channels(const at::Tensor& x) {
+  const int64_t n = x.size(0), c = x.size(1), pixels = x.size(2) * x.size(3);
+  at::Tensor out = at::empty({c, n, x.size(2), x.size(3)}, x.options().memory_format(at::MemoryFormat::ChannelsLast));
+  const auto* src = reinterpret_cast<const uint16_t*>(x.data_ptr());
+  auto* dst = reinterpret_cast<uint16_t*>(out.data_ptr());
+  // Tiles of 32 x 32 values: each source row segment and each destination row segment is one
+  // 64-byte cache line.
+  constexpr int64_t kTile = 32;
+  const int64_t n_tiles = (n + kTile - 1) / kTile, c_tiles = (c + kTile - 1) / kTile;
+  at::parallel_for(0, pixels * n_tiles * c_tiles, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t task = begin; task < end; ++task) {
+      const int64_t p = task / (n_tiles * c_tiles);
+      const int64_t n0 = (task / c_tiles) % n_tiles * kTile, c0 = task % c_tiles * kTile;
+      const int64_t n1 = std::min(n, n0 + kTile), c1 = std::min(c, c0 + kTile);
+      uint16_t tile[kTile][kTile];
+      for (int64_t ni = n0; ni < n1; ++ni) {
+        std::memcpy(tile[ni - n0], src + (ni * pixels + p) * c + c0, (c1 - c0) * sizeof(uint16_t));
+      }
+      for (int64_t ci = c0; ci < c1; ++ci) {
+        uint16_t* d = dst + (ci * pixels + p) * n + n0;
+        for (int64_t ni = 0; ni < n1 - n0; ++ni) {
+          d[ni] = tile[ni][ci - c0];
+        }
+      }
+    }
+  });
+  return out;
+}
+
+// The weight gradient of the 4x4 stride-2 convolution as a forward convolution over the batch:
+// dW[o, c] = sum_n x_n[c] (dilated-by-2 correlation) g_n[o], i.e. the images' channels as a batch,
+// the images as channels and the output gradient as a 2-dilated kernel.
+at::Tensor weight_gradient_by_convolution(const at::Tensor& g, const at::Tensor& x) {
+  const at::Tensor xt = swap_batch_and_channels(x.contiguous(at::MemoryFormat::ChannelsLast));
+  const at::Tensor gt = swap_batch_and_channels(g.contiguous(at::MemoryFormat::ChannelsLast));
+  const at::Tensor out = at::conv2d(xt, gt, {}, {1, 1}, {kPadding, kPadding}, {kStride, kStride});
+  return out.transpose(0, 1).contiguous(at::MemoryFormat::ChannelsLast);
+}
+
+struct ConvLeaky : public torch::autograd::Function<ConvLeaky> {
+  static at::Tensor forward(AutogradContext* ctx, const at::Tensor& x, const at::Tensor& w,
+                            const at::Tensor& b, double slope, bool weight_gradient_by_convolution) {
+    at::Tensor y = convolution_with_leaky_relu(x, w, b, slope);
+    ctx->save_for_backward({x, w, y});
+    ctx->saved_data["slope"] = slope;
+    ctx->saved_data["by_convolution"] = weight_gradient_by_convolution;
+    return y;
+  }
+
+  static tensor_list backward(AutogradContext* ctx, tensor_list grads) {
+    const auto saved = ctx->get_saved_variables();
+    const at::Tensor& x = saved[0];
+    const at::Tensor& w = saved[1];
+    const at::Tensor& y = saved[2];
+    const double slope = ctx->saved_data["slope"].toDouble();
+    const at::Tensor g = leaky_relu_mask(grads[0], y, slope);
+    const bool by_convolution = ctx->saved_data["by_convolution"].toBool() && ctx->needs_input_grad(1);
+    // Asked for a bias gradient, oneDNN runs its whole weight-gradient kernel even when the weight's
+    // is not wanted; the bias gradient alone is a sum.
+    const bool bias_apart = by_convolution || !ctx->needs_input_grad(1);
+    const std::array<bool, 3> needed = {ctx->needs_input_grad(0), ctx->needs_input_grad(1) && !by_convolution,
+                                        ctx->needs_input_grad(2) && !bias_apart};
+    auto grads_in = at::convolution_backward(
+        g, x, w, std::vector<int64_t>{w.size(0)}, {kStride, kStride},
+        {kPadding, kPadding}, {1, 1}, false, {0, 0}, 1, needed);
+    at::Tensor gw = by_convolution ? weight_gradient_by_convolution(g, x) : std::get<1>(grads_in);
+    at::Tensor gb = bias_apart && ctx->needs_input_grad(2)
+                        ? g.sum({0, 2, 3}, false, at::kFloat).to(g.scalar_type())
+                        : std::get<2>(grads_in);
+    return {std::get<0>(grads_in), gw, gb, at::Tensor(), at::Tensor()};
+  }
+};
+
+}  // namespace
+
+// The C entry point for Rust (models/src/conv_leaky.rs). Tensors are tch's handles (a heap-allocated
+// at::Tensor each). On success `*out` is a new handle and the result is null; on failure the result is
+// the error's message, to be released with free().
+extern "C" char* wsc_conv_leaky(const at::Tensor* x, const at::Tensor* w, const at::Tensor* b, double slope,
+                                bool weight_gradient_by_convolution, at::Tensor** out) {
+  try {
+    *out = new at::Tensor(ConvLeaky::apply(*x, *w, *b, slope, weight_gradient_by_convolution));
+    return nullptr;
+  } catch (const std::exception& e) {
+    return strdup(e.what());
+  }
+}
