@@ -19,10 +19,11 @@
 // inlined here (a false positive of the compiler's headers).
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 
-#include <cstdint>
 #include <algorithm>
+#include <cstdint>
 #include <cstring>
 #include <string>
+#include <tuple>
 
 namespace {
 
@@ -106,11 +107,12 @@ at::Tensor leaky_relu_mask(const at::Tensor& grad, const at::Tensor& y, double s
   return out;
 }
 
-
-// A channels-last (N, C, H, W) tensor as a channels-last (C, N, H, W) one: memory N,H,W,C to C,H,W,N,
-// one N x C transpose per pixel, in 16 x 16 tiles (ATen's strided copy of this permutation runs at a
+// A channels-last (N, C, H, W) tensor of 2-byte values as a channels-last (C, N, H, W) one: memory
+// N,H,W,C to C,H,W,N, one N x C transpose per pixel (ATen's strided copy of this permutation runs at a
 // twentieth of a plain copy's speed).
 at::Tensor swap_batch_and_channels(const at::Tensor& x) {
+  TORCH_CHECK(x.element_size() == 2 && x.is_contiguous(at::MemoryFormat::ChannelsLast),
+              "swap_batch_and_channels takes a channels-last tensor of 2-byte values");
   const int64_t n = x.size(0), c = x.size(1), pixels = x.size(2) * x.size(3);
   at::Tensor out = at::empty({c, n, x.size(2), x.size(3)}, x.options().memory_format(at::MemoryFormat::ChannelsLast));
   const auto* src = reinterpret_cast<const uint16_t*>(x.data_ptr());
@@ -140,12 +142,13 @@ at::Tensor swap_batch_and_channels(const at::Tensor& x) {
 }
 
 // The weight gradient of the 4x4 stride-2 convolution as a forward convolution over the batch:
-// dW[o, c] = sum_n x_n[c] (dilated-by-2 correlation) g_n[o], i.e. the images' channels as a batch,
-// the images as channels and the output gradient as a 2-dilated kernel.
+// dW[o, c, a, b] = sum_n sum_ij x_pad[n, c, 2i + a, 2j + b] g[n, o, i, j], i.e. the images' channels
+// as a batch, the images as channels and the output gradient as a kernel dilated by the stride.
 at::Tensor weight_gradient_by_convolution(const at::Tensor& g, const at::Tensor& x) {
   const at::Tensor xt = swap_batch_and_channels(x.contiguous(at::MemoryFormat::ChannelsLast));
   const at::Tensor gt = swap_batch_and_channels(g.contiguous(at::MemoryFormat::ChannelsLast));
-  const at::Tensor out = at::conv2d(xt, gt, {}, {1, 1}, {kPadding, kPadding}, {kStride, kStride});
+  const int64_t dilation = kStride;
+  const at::Tensor out = at::conv2d(xt, gt, {}, {1, 1}, {kPadding, kPadding}, {dilation, dilation});
   return out.transpose(0, 1).contiguous(at::MemoryFormat::ChannelsLast);
 }
 
@@ -166,20 +169,23 @@ struct ConvLeaky : public torch::autograd::Function<ConvLeaky> {
     const at::Tensor& y = saved[2];
     const double slope = ctx->saved_data["slope"].toDouble();
     const at::Tensor g = leaky_relu_mask(grads[0], y, slope);
-    const bool by_convolution = ctx->saved_data["by_convolution"].toBool() && ctx->needs_input_grad(1);
+    const bool by_convolution = ctx->saved_data["by_convolution"].toBool() && ctx->needs_input_grad(1) &&
+                                x.element_size() == 2;
     // Asked for a bias gradient, oneDNN runs its whole weight-gradient kernel even when the weight's
     // is not wanted; the bias gradient alone is a sum.
     const bool bias_apart = by_convolution || !ctx->needs_input_grad(1);
     const std::array<bool, 3> needed = {ctx->needs_input_grad(0), ctx->needs_input_grad(1) && !by_convolution,
                                         ctx->needs_input_grad(2) && !bias_apart};
-    auto grads_in = at::convolution_backward(
-        g, x, w, std::vector<int64_t>{w.size(0)}, {kStride, kStride},
-        {kPadding, kPadding}, {1, 1}, false, {0, 0}, 1, needed);
-    at::Tensor gw = by_convolution ? weight_gradient_by_convolution(g, x) : std::get<1>(grads_in);
+    std::tuple<at::Tensor, at::Tensor, at::Tensor> native;
+    if (needed[0] || needed[1] || needed[2]) {
+      native = at::convolution_backward(g, x, w, std::vector<int64_t>{w.size(0)}, {kStride, kStride},
+                                        {kPadding, kPadding}, {1, 1}, false, {0, 0}, 1, needed);
+    }
+    at::Tensor gw = by_convolution ? weight_gradient_by_convolution(g, x) : std::get<1>(native);
     at::Tensor gb = bias_apart && ctx->needs_input_grad(2)
                         ? g.sum({0, 2, 3}, false, at::kFloat).to(g.scalar_type())
-                        : std::get<2>(grads_in);
-    return {std::get<0>(grads_in), gw, gb, at::Tensor(), at::Tensor()};
+                        : std::get<2>(native);
+    return {std::get<0>(native), gw, gb, at::Tensor(), at::Tensor()};
   }
 };
 

@@ -218,6 +218,36 @@ mod tests {
     }
 
     #[test]
+    fn a_first_layer_gets_weight_and_bias_gradients_without_an_input_gradient() {
+        tch::manual_seed(4);
+        let c = case(Kind::BFloat16, 4, 3, 8, 12);
+        let image = c.x.detach();
+        let grads = |y: Tensor| {
+            Tensor::run_backward(
+                &[&(&y * &c.g).sum(Kind::Float)],
+                &[&c.w, &c.b],
+                false,
+                false,
+            )
+        };
+        let expected = grads(leaky(
+            &image.conv2d(&c.w, Some(&c.b), [2, 2], [1, 1], [1, 1], 1),
+            0.2,
+        ));
+        for how in [WeightGradient::Native, WeightGradient::ByConvolution] {
+            let fused = grads(conv_leaky(&image, &c.w, &c.b, 0.2, how));
+            for (a, b) in expected.iter().zip(&fused) {
+                let (a, b) = (a.to_kind(Kind::Float), b.to_kind(Kind::Float));
+                assert!(
+                    max_relative(&a, &b) < 2e-2,
+                    "{how:?}: {}",
+                    max_relative(&a, &b)
+                );
+            }
+        }
+    }
+
+    #[test]
     #[should_panic(expected = "conv_leaky")]
     fn libtorch_errors_become_panics_with_its_message() {
         let cpu = (Kind::Float, Device::Cpu);
