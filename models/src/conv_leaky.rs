@@ -136,24 +136,33 @@ mod tests {
         )
     }
 
+    /// [`run`] of the unfused layer and of the node.
+    fn unfused_and_fused(c: &Case, how: WeightGradient) -> (Vec<Tensor>, Vec<Tensor>) {
+        let fused = run(c, |c| conv_leaky(&c.x, &c.w, &c.b, 0.2, how));
+        (run(c, unfused), fused)
+    }
+
     fn max_relative(a: &Tensor, b: &Tensor) -> f64 {
         (a - b).abs().max().double_value(&[]) / a.abs().max().double_value(&[])
+    }
+
+    /// Output and the three gradients within `tolerance` (largest difference over largest value).
+    fn assert_close(expected: &[Tensor], fused: &[Tensor], tolerance: f64, context: &str) {
+        for (name, (a, b)) in ["output", "x", "w", "b"]
+            .iter()
+            .zip(expected.iter().zip(fused))
+        {
+            let error = max_relative(a, b);
+            assert!(error < tolerance, "{context} {name}: {error}");
+        }
     }
 
     #[test]
     fn fp32_matches_the_unfused_layer() {
         tch::manual_seed(0);
-        let c = case(Kind::Float, 4, 8, 16, 12);
-        let expected = run(&c, unfused);
-        let fused = run(&c, |c| {
-            conv_leaky(&c.x, &c.w, &c.b, 0.2, WeightGradient::Native)
-        });
-        for (name, (a, b)) in ["output", "x", "w", "b"]
-            .iter()
-            .zip(expected.iter().zip(&fused))
-        {
-            assert!(max_relative(a, b) < 1e-5, "{name}: {}", max_relative(a, b));
-        }
+        let (expected, fused) =
+            unfused_and_fused(&case(Kind::Float, 4, 8, 16, 12), WeightGradient::Native);
+        assert_close(&expected, &fused, 1e-5, "fp32");
     }
 
     #[test]
@@ -161,21 +170,16 @@ mod tests {
         tch::manual_seed(1);
         for (inputs, outputs, side) in [(3, 16, 24), (32, 64, 6)] {
             let c = case(Kind::BFloat16, 8, inputs, outputs, side);
-            let expected = run(&c, unfused);
             for how in [WeightGradient::Native, WeightGradient::ByConvolution] {
-                let fused = run(&c, |c| conv_leaky(&c.x, &c.w, &c.b, 0.2, how));
+                let (expected, fused) = unfused_and_fused(&c, how);
                 // The fused output is rounded to bf16 once (after the activation) instead of twice, and
                 // the weight gradient by convolution sums in another order: within a few bf16 steps.
-                for (name, (a, b)) in ["output", "x", "w", "b"]
-                    .iter()
-                    .zip(expected.iter().zip(&fused))
-                {
-                    assert!(
-                        max_relative(a, b) < 2e-2,
-                        "{how:?} {inputs}->{outputs} {name}: {}",
-                        max_relative(a, b)
-                    );
-                }
+                assert_close(
+                    &expected,
+                    &fused,
+                    2e-2,
+                    &format!("{how:?} {inputs}->{outputs}"),
+                );
             }
         }
     }
@@ -187,11 +191,8 @@ mod tests {
         // and the same convolution backward follows: the input gradients agree bit for bit. Odd sizes
         // leave a tail after the kernel's 32-value steps.
         tch::manual_seed(2);
-        let c = case(Kind::BFloat16, 3, 5, 7, 10);
-        let expected = run(&c, unfused);
-        let fused = run(&c, |c| {
-            conv_leaky(&c.x, &c.w, &c.b, 0.2, WeightGradient::Native)
-        });
+        let (expected, fused) =
+            unfused_and_fused(&case(Kind::BFloat16, 3, 5, 7, 10), WeightGradient::Native);
         assert!(
             expected[1].equal(&fused[1]),
             "{}",
