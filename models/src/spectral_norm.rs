@@ -129,7 +129,7 @@ impl SnConv {
     /// In bf16, forms the weight gradient as a forward convolution over the batch instead of oneDNN's
     /// backward-weights kernel (see [`WeightGradient::ByConvolution`]): for the discriminator's last
     /// layer (128 -> 128 channels, 6x6 -> 3x3, 256 images) forward + backward take 7.0 to 7.6 ms against
-    /// 12.3 to 12.9 ms with oneDNN's kernel (bench/RESULTS.md). Slower on larger images.
+    /// 12.3 to 13.1 ms with oneDNN's kernel (bench/RESULTS.md). Slower on larger images.
     pub fn with_weight_gradient_by_convolution(mut self) -> Self {
         self.weight_gradient = WeightGradient::ByConvolution;
         self
