@@ -30,7 +30,8 @@ pub enum WeightGradient {
     /// libtorch's convolution backward (oneDNN's backward-weights kernel).
     Native,
     /// A forward convolution over the batch; faster on small images with many channels (the last
-    /// layer of each stack, 6x6 -> 3x3), slower on large ones. bf16 only.
+    /// layer of each stack, 6x6 -> 3x3), slower on large ones. bf16 only: other dtypes get
+    /// [`WeightGradient::Native`].
     ByConvolution,
 }
 
@@ -87,12 +88,8 @@ pub fn conv_leaky(
 mod tests {
     use super::*;
     use crate::compute::channels_last;
+    use crate::rank_pairing::LeakyRelu;
     use tch::{Device, Kind};
-
-    /// The leaky ReLU as the unfused code computes it.
-    fn leaky(x: &Tensor, slope: f64) -> Tensor {
-        x.detach().leaky_relu_backward(x, slope, false)
-    }
 
     struct Case {
         x: Tensor,
@@ -130,10 +127,8 @@ mod tests {
     }
 
     fn unfused(c: &Case) -> Tensor {
-        leaky(
-            &c.x.conv2d(&c.w, Some(&c.b), [2, 2], [1, 1], [1, 1], 1),
-            0.2,
-        )
+        c.x.conv2d(&c.w, Some(&c.b), [2, 2], [1, 1], [1, 1], 1)
+            .leaky_relu_with_slope(0.2)
     }
 
     /// [`run`] of the unfused layer and of the node.
@@ -160,9 +155,12 @@ mod tests {
     #[test]
     fn fp32_matches_the_unfused_layer() {
         tch::manual_seed(0);
-        let (expected, fused) =
-            unfused_and_fused(&case(Kind::Float, 4, 8, 16, 12), WeightGradient::Native);
-        assert_close(&expected, &fused, 1e-5, "fp32");
+        let c = case(Kind::Float, 4, 8, 16, 12);
+        // ByConvolution falls back to the native weight gradient for 4-byte values.
+        for how in [WeightGradient::Native, WeightGradient::ByConvolution] {
+            let (expected, fused) = unfused_and_fused(&c, how);
+            assert_close(&expected, &fused, 1e-5, &format!("fp32 {how:?}"));
+        }
     }
 
     #[test]
@@ -231,10 +229,11 @@ mod tests {
                 false,
             )
         };
-        let expected = grads(leaky(
-            &image.conv2d(&c.w, Some(&c.b), [2, 2], [1, 1], [1, 1], 1),
-            0.2,
-        ));
+        let expected = grads(
+            image
+                .conv2d(&c.w, Some(&c.b), [2, 2], [1, 1], [1, 1], 1)
+                .leaky_relu_with_slope(0.2),
+        );
         for how in [WeightGradient::Native, WeightGradient::ByConvolution] {
             let fused = grads(conv_leaky(&image, &c.w, &c.b, 0.2, how));
             for (a, b) in expected.iter().zip(&fused) {

@@ -56,7 +56,7 @@ fn run_convs(convs: &[SnConv], x: &Tensor, train: bool, precision: Precision) ->
         .flatten(1, -1)
 }
 
-trait LeakyRelu {
+pub(crate) trait LeakyRelu {
     fn leaky_relu_with_slope(&self, slope: f64) -> Tensor;
 }
 

@@ -148,11 +148,7 @@ impl SnConv {
         let weight = precision.cast(&channels_last(&self.weight.normalised(train)));
         let bias = precision.cast(&self.bias);
         let x = precision.cast(x);
-        let weight_gradient = match precision {
-            Precision::Bf16 => self.weight_gradient,
-            Precision::F32 => WeightGradient::Native,
-        };
-        conv_leaky(&x, &weight, &bias, slope, weight_gradient)
+        conv_leaky(&x, &weight, &bias, slope, self.weight_gradient)
     }
 }
 
