@@ -33,5 +33,6 @@ fn main() {
         .define("_GLIBCXX_USE_CXX11_ABI", abi.as_str())
         .flag("-Wall")
         .file("csrc/conv_leaky.cpp")
+        .file("csrc/spectral_norm.cpp")
         .compile("wsc_csrc");
 }

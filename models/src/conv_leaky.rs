@@ -19,7 +19,7 @@
 //! libtorch's C API, which tch binds, offers neither the fused kernel nor custom autograd functions,
 //! hence the C++.
 
-use std::ffi::{c_char, CStr};
+use std::ffi::c_char;
 
 use tch::Tensor;
 use torch_sys::C_tensor;
@@ -63,24 +63,19 @@ pub fn conv_leaky(
         slope > 0.0,
         "conv_leaky needs a positive slope, got {slope}"
     );
-    let mut out: *mut C_tensor = std::ptr::null_mut();
-    // SAFETY: the three handles are live tch tensors for the duration of the call; on success the C++
-    // side hands over a new handle, which Tensor::from_ptr takes ownership of.
+    // SAFETY: the three handles are live tch tensors for the duration of the call, which follows
+    // `native::tensor_from`'s conventions.
     unsafe {
-        let error = wsc_conv_leaky(
-            x.as_ptr(),
-            w.as_ptr(),
-            b.as_ptr(),
-            slope,
-            weight_gradient == WeightGradient::ByConvolution,
-            &mut out,
-        );
-        if !error.is_null() {
-            let message = CStr::from_ptr(error).to_string_lossy().into_owned();
-            libc::free(error.cast());
-            panic!("conv_leaky: {message}");
-        }
-        Tensor::from_ptr(out)
+        crate::native::tensor_from("conv_leaky", |out| {
+            wsc_conv_leaky(
+                x.as_ptr(),
+                w.as_ptr(),
+                b.as_ptr(),
+                slope,
+                weight_gradient == WeightGradient::ByConvolution,
+                out,
+            )
+        })
     }
 }
 

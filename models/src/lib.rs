@@ -6,6 +6,7 @@
 //! * [`disentangle`]: the `wsc disentangle` training run: evaluation, checkpoints, outputs.
 //! * [`compute`]: channels-last layouts and bf16 arithmetic for the heavy operations.
 //! * [`conv_leaky`]: the stacks' convolution + leaky ReLU as one autograd node (C++, `csrc/`).
+//!   The spectral norm's weight is one too; `native` calls them.
 //! * [`adam`]: Adam whose state can be checkpointed, so training resumes exactly.
 //! * [`metrics`]: Pearson correlations between latents and factors.
 //! * [`sac`]: soft actor-critic (twin Q, automatic entropy, tanh-Gaussian policy) with checkpoints.
@@ -26,6 +27,7 @@ pub mod conv_leaky;
 pub mod disentangle;
 pub mod init;
 pub mod metrics;
+mod native;
 pub mod rank_pairing;
 pub mod sac;
 pub mod spectral_norm;

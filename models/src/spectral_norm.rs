@@ -3,9 +3,12 @@
 //! forward pass with persistent vectors `u` and `v` stored beside the weight (not trained). Evaluation
 //! uses the stored vectors without iterating, so it is deterministic and changes nothing.
 
-use tch::{nn, Kind, Tensor};
+use std::ffi::c_char;
 
-use crate::compute::{channels_last, Precision};
+use tch::{nn, Kind, Tensor};
+use torch_sys::C_tensor;
+
+use crate::compute::Precision;
 use crate::conv_leaky::{conv_leaky, WeightGradient};
 use crate::init::glorot_uniform;
 
@@ -52,27 +55,50 @@ impl SpectralWeight {
         })
     }
 
-    /// `W / sigma`. With `train`, first one power iteration updates the stored `u` and `v`.
+    /// `W / sigma` in fp32, laid out as the weight is. With `train`, first one power iteration updates
+    /// the stored `u` and `v`.
     pub fn normalised(&self, train: bool) -> Tensor {
-        let matrix = self.weight.flatten(1, -1);
-        // The graph must not hold the stored u and v: they change in place at the next training forward,
-        // which a caller may run before backpropagating through this one.
-        // Training uses this iteration's fresh vectors, evaluation copies of the stored ones.
-        let (u, v) = if train {
-            tch::no_grad(|| {
-                let v = l2_normalise(&matrix.tr().mv(&self.u));
-                let u = l2_normalise(&matrix.mv(&v));
-                self.v.shallow_clone().copy_(&v);
-                self.u.shallow_clone().copy_(&u);
-                (u, v)
-            })
-        } else {
-            (self.u.copy(), self.v.copy())
-        };
-        // The gradient flows through W in both numerator and sigma, as in the reference implementations.
-        let sigma = u.dot(&matrix.mv(&v));
-        &self.weight / sigma
+        self.normalised_as(train, Precision::F32, false)
     }
+
+    /// `W / sigma` in `precision`, channels-last if asked (for a convolution's weight), as one autograd
+    /// node (`models/csrc/spectral_norm.cpp`). The graph holds this call's vectors, not the stored
+    /// ones: training changes those in place at the next forward, which a caller may run before
+    /// backpropagating through this one (the discriminator's second pass of a step). The gradient
+    /// flows through W in both numerator and sigma, as in the reference implementations.
+    ///
+    /// As autograd's graph of `W / (u . M v)` followed by a cast and a layout copy, the same formula
+    /// took a dozen nodes a layer (the division's, the matrix-vector products', the dot product's,
+    /// the cast's, the permutations'), each a pass over the weight; the node's backward is two
+    /// kernels, a dot product and one rank-one update (bench/RESULTS.md).
+    pub fn normalised_as(&self, train: bool, precision: Precision, channels_last: bool) -> Tensor {
+        // SAFETY: the weight and both vectors are live tensors of this layer for the whole call.
+        unsafe {
+            crate::native::tensor_from("spectral_normalised", |out| {
+                wsc_spectral_normalised(
+                    self.weight.as_ptr(),
+                    self.u.as_ptr(),
+                    self.v.as_ptr(),
+                    train,
+                    precision == Precision::Bf16,
+                    channels_last,
+                    out,
+                )
+            })
+        }
+    }
+}
+
+extern "C" {
+    fn wsc_spectral_normalised(
+        weight: *const C_tensor,
+        u: *const C_tensor,
+        v: *const C_tensor,
+        train: bool,
+        bf16: bool,
+        channels_last: bool,
+        out: *mut *mut C_tensor,
+    ) -> *mut c_char;
 }
 
 /// A spectrally normalised dense layer.
@@ -90,7 +116,8 @@ impl SnLinear {
     }
 
     pub fn forward(&self, x: &Tensor, train: bool, precision: Precision) -> Tensor {
-        precision.linear(x, &self.weight.normalised(train), self.bias.as_ref())
+        let weight = self.weight.normalised_as(train, precision, false);
+        precision.linear(x, &weight, self.bias.as_ref())
     }
 
     pub fn spectral(&self) -> &SpectralWeight {
@@ -145,7 +172,7 @@ impl SnConv {
         precision: Precision,
         slope: f64,
     ) -> Tensor {
-        let weight = precision.cast(&channels_last(&self.weight.normalised(train)));
+        let weight = self.weight.normalised_as(train, precision, true);
         let bias = precision.cast(&self.bias);
         let x = precision.cast(x);
         conv_leaky(&x, &weight, &bias, slope, self.weight_gradient)
@@ -189,6 +216,62 @@ mod tests {
         // Normalised, the top singular value is 1.
         let top = tch::no_grad(|| top_singular_value(&layer.spectral().normalised(false)));
         assert!((top - 1.0).abs() < 1e-3, "{top}");
+    }
+
+    /// `W / sigma` through autograd's own operations, with the power iteration from `u`; and the
+    /// refined vectors.
+    fn by_autograd(w: &Tensor, u: &Tensor) -> (Tensor, Tensor, Tensor) {
+        let matrix = w.flatten(1, -1);
+        let (u, v) = tch::no_grad(|| {
+            let v = l2_normalise(&matrix.tr().mv(u));
+            (l2_normalise(&matrix.mv(&v)), v)
+        });
+        let sigma = u.dot(&matrix.mv(&v));
+        (w / sigma, u, v)
+    }
+
+    #[test]
+    fn the_node_matches_autograd_in_value_gradient_and_stored_vectors() {
+        tch::manual_seed(4);
+        for (precision, tolerance) in [(Precision::F32, 1e-5), (Precision::Bf16, 1e-2)] {
+            let vs = nn::VarStore::new(Device::Cpu);
+            let layer = SpectralWeight::new(&vs.root(), &[6, 5, 4, 4], 80, 96);
+            let u_before = layer.u.copy();
+            let w = layer.weight.detach().copy().set_requires_grad(true);
+            let (expected, u, v) = by_autograd(&w, &u_before);
+            let got = layer.normalised_as(true, precision, true);
+            assert_eq!(got.size(), [6, 5, 4, 4]);
+            assert_eq!(got.stride(), [80, 1, 20, 5], "channels-last");
+            assert_eq!(got.kind(), precision.cast(&w).kind());
+            let largest = |t: &Tensor| t.abs().max().double_value(&[]);
+            let error = |a: &Tensor, b: &Tensor| {
+                largest(&(a.to_kind(Kind::Float) - b.to_kind(Kind::Float))) / largest(b)
+            };
+            assert!(error(&got, &expected) < tolerance, "{precision:?} value");
+            assert!(error(&layer.u, &u) < 1e-6 && error(&layer.v, &v) < 1e-6);
+
+            let g = Tensor::randn([6, 5, 4, 4], (Kind::Float, Device::Cpu));
+            let loss = |y: &Tensor| (y.to_kind(Kind::Float) * &g).sum(Kind::Float);
+            let want = Tensor::run_backward(&[loss(&expected)], &[&w], false, false);
+            let have = Tensor::run_backward(&[loss(&got)], &[&layer.weight], false, false);
+            assert!(
+                error(&have[0], &want[0]) < tolerance,
+                "{precision:?} gradient off by {}",
+                error(&have[0], &want[0])
+            );
+        }
+    }
+
+    #[test]
+    fn a_frozen_weight_gets_no_gradient_node() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let layer = SnLinear::new(vs.root() / "fc", 3, 2, false);
+        for t in vs.trainable_variables() {
+            let _ = t.set_requires_grad(false);
+        }
+        assert!(!layer.spectral().normalised(true).requires_grad());
+        let _ = layer.spectral().weight.set_requires_grad(true);
+        assert!(layer.spectral().normalised(true).requires_grad());
     }
 
     #[test]
