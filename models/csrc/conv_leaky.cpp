@@ -56,9 +56,13 @@ at::Tensor convolution_with_leaky_relu(const at::Tensor& x, const at::Tensor& w,
 }
 
 // g * (y > 0 ? 1 : slope) over bf16 values, 32 at a time; y > 0 compares the raw bits as signed
-// 16-bit integers (positive bf16 values are exactly the positive integers).
+// 16-bit integers (positive bf16 values are exactly the positive integers). With `streaming`, `out`
+// must be 64-byte aligned and n a multiple of 32: the results go to memory with non-temporal stores,
+// which skip reading the destination's cache lines first. The kernel is bound by memory bandwidth
+// (about 15 GB/s here while a training step runs), so that read was a quarter of its traffic: the
+// masks of one bf16 iteration went from 7.9-9.6 to 6.9-7.7 ms (bench/RESULTS.md).
 __attribute__((target("avx512f,avx512bw,avx512bf16"))) void leaky_mask_bf16_avx512(
-    const uint16_t* g, const uint16_t* y, uint16_t* out, int64_t n, float slope) {
+    const uint16_t* g, const uint16_t* y, uint16_t* out, int64_t n, float slope, bool streaming) {
   const __m512 s = _mm512_set1_ps(slope);
   const __m512i zero = _mm512_setzero_si512();
   int64_t i = 0;
@@ -69,7 +73,16 @@ __attribute__((target("avx512f,avx512bw,avx512bf16"))) void leaky_mask_bf16_avx5
     const __m512 lo = _mm512_cvtpbh_ps((__m256bh)_mm512_castsi512_si256(gv));
     const __m512 hi = _mm512_cvtpbh_ps((__m256bh)_mm512_extracti64x4_epi64(gv, 1));
     const __m512i scaled = (__m512i)_mm512_cvtne2ps_pbh(_mm512_mul_ps(hi, s), _mm512_mul_ps(lo, s));
-    _mm512_storeu_si512(out + i, _mm512_mask_blend_epi16(positive, scaled, gv));
+    const __m512i result = _mm512_mask_blend_epi16(positive, scaled, gv);
+    if (streaming) {
+      _mm512_stream_si512(reinterpret_cast<__m512i*>(out + i), result);
+    } else {
+      _mm512_storeu_si512(out + i, result);
+    }
+  }
+  if (streaming) {
+    // Non-temporal stores are weakly ordered: make them visible before the threads join.
+    _mm_sfence();
   }
   for (; i < n; ++i) {
     if (static_cast<int16_t>(y[i]) > 0) {
@@ -100,10 +113,17 @@ at::Tensor leaky_relu_mask(const at::Tensor& grad, const at::Tensor& y, double s
   const auto* yp = reinterpret_cast<const uint16_t*>(y.data_ptr());
   auto* op = reinterpret_cast<uint16_t*>(out.data_ptr());
   const float s = static_cast<float>(slope);
-  // Memory-bound: chunks of 64 KiB or more keep the threads' fixed costs small.
-  at::parallel_for(0, y.numel(), 32768, [&](int64_t begin, int64_t end) {
-    leaky_mask_bf16_avx512(gp + begin, yp + begin, op + begin, end - begin, s);
+  const int64_t n = y.numel(), lanes = 32;
+  const bool aligned = reinterpret_cast<uintptr_t>(op) % 64 == 0;
+  // Whole 64-byte blocks over the threads (chunks of 64 KiB or more keep their fixed costs small),
+  // streamed where aligned; the tail after them in plain stores.
+  const int64_t blocks = n / lanes;
+  at::parallel_for(0, blocks, 1024, [&](int64_t begin, int64_t end) {
+    leaky_mask_bf16_avx512(gp + begin * lanes, yp + begin * lanes, op + begin * lanes, (end - begin) * lanes, s,
+                           aligned);
   });
+  const int64_t done = blocks * lanes;
+  leaky_mask_bf16_avx512(gp + done, yp + done, op + done, n - done, s, false);
   return out;
 }
 
