@@ -243,7 +243,7 @@ impl Generator {
         p.uncast(out) + layer.1.view([1, -1, 1, 1])
     }
 
-    /// Images in [0, 1], NCHW 3 x 48 x 48.
+    /// Images in [0, 1], N x 3 x 48 x 48 channels-last, in the generator's precision.
     pub fn forward(&self, z: &Tensor, train: bool) -> Tensor {
         let p = self.precision;
         let h = p
@@ -264,23 +264,33 @@ impl Generator {
             .deconv(&h, &self.deconv2, 2, 1)
             .leaky_relu_with_slope(LEAK)
             .apply_t(&self.bn4, train);
-        let out = self
-            .deconv3_subpixel
-            .apply(&p.cast(&h), &p.cast(&self.deconv3.0));
-        (p.uncast(out) + self.deconv3.1.view([1, -1, 1, 1])).sigmoid()
+        // The last layer's bias and the sigmoid in the generator's precision: its images go only to
+        // the discriminator and the encoder, which cast them to that precision first thing.
+        self.deconv3_subpixel
+            .apply(
+                &p.cast(&h),
+                &p.cast(&self.deconv3.0),
+                Some(&p.cast(&self.deconv3.1)),
+            )
+            .sigmoid()
     }
 }
 
 /// A transposed convolution with a 3-tap sub-pixel form, computed as that form: a stride-1 3x3
-/// convolution with `outputs * stride^2` channels, one per output channel and phase (the position of
-/// an output pixel within its stride x stride block), then a pixel shuffle. The result is the
-/// transposed convolution's, the same products summed in another order.
+/// convolution with `outputs * stride^2` channels, one per phase (the position of an output pixel
+/// within its stride x stride block) and output channel, then a depth-to-space rearrangement. The
+/// result is the transposed convolution's, the same products summed in another order.
 ///
 /// Output pixel `y = stride * q + r` of a transposed convolution gets input pixel `q + t` through kernel
 /// tap `r + padding - stride * t`; for the generator's last layer (k6 s4, padding 1, 12 -> 48) every tap
 /// has t in {-1, 0, 1}, so each phase is a 3x3 convolution whose unused taps are zero. oneDNN runs the
 /// transposed form, which has only 3 output channels, at a few GFLOP/s: this one took the layer's
 /// forward + backward from 5.1 to 2.7 ms for 64 images in PyTorch on one thread (bench/RESULTS.md).
+///
+/// The phases are the outer channel index (channel `(ry * stride + rx) * outputs + o`), so that on
+/// channels-last tensors the rearrangement moves whole pixels (`outputs` values) and the bias of
+/// output channel o repeats `stride^2` times. libtorch's `pixel_shuffle` takes the phases inner
+/// (`o * stride^2 + phase`) and moves single values: 0.30 ms for 64 bf16 images here, 20 times a copy.
 #[derive(Debug)]
 struct SubPixel {
     /// For each weight of the 3x3 convolution, its index in the flattened transposed-convolution
@@ -305,9 +315,9 @@ impl SubPixel {
             (0..kernel).contains(&k).then_some(k)
         };
         let mut index = Vec::with_capacity((outputs * stride * stride * inputs * 9) as usize);
-        for o in 0..outputs {
-            for ry in 0..stride {
-                for rx in 0..stride {
+        for ry in 0..stride {
+            for rx in 0..stride {
+                for o in 0..outputs {
                     for c in 0..inputs {
                         for ty in -1..=1 {
                             for tx in -1..=1 {
@@ -336,8 +346,8 @@ impl SubPixel {
         }
     }
 
-    /// The transposed convolution of `x` (channels-last) with `weight`, without bias; channels-last.
-    fn apply(&self, x: &Tensor, weight: &Tensor) -> Tensor {
+    /// The transposed convolution of `x` (channels-last) with `weight` and `bias`; channels-last.
+    fn apply(&self, x: &Tensor, weight: &Tensor, bias: Option<&Tensor>) -> Tensor {
         let padded = Tensor::cat(
             &[
                 weight.reshape([-1]),
@@ -346,9 +356,26 @@ impl SubPixel {
             0,
         );
         let phases = channels_last(&padded.take(&self.index));
-        x.conv2d(&phases, None::<Tensor>, [1, 1], [1, 1], [1, 1], 1)
-            .pixel_shuffle(self.stride)
+        let bias = bias.map(|b| b.repeat([self.stride * self.stride]));
+        let out = x.conv2d(&phases, bias.as_ref(), [1, 1], [1, 1], [1, 1], 1);
+        depth_to_space(&out, self.stride)
     }
+}
+
+/// (N, s * s * C, H, W) -> (N, C, s * H, s * W), channel `(ry * s + rx) * C + c` of pixel (y, x) going
+/// to pixel (s * y + ry, s * x + rx); channels-last in and out, where it is one copy of blocks of C
+/// values.
+fn depth_to_space(x: &Tensor, s: i64) -> Tensor {
+    let [n, channels, h, w] = x.size()[..] else {
+        panic!("depth_to_space takes NCHW, got {:?}", x.size());
+    };
+    let c = channels / (s * s);
+    x.permute([0, 2, 3, 1])
+        .reshape([n, h, w, s, s, c])
+        .permute([0, 1, 3, 2, 4, 5])
+        .contiguous()
+        .view([n, h * s, w * s, c])
+        .permute([0, 3, 1, 2])
 }
 
 /// Training settings (reference section 3.4 unless noted).
@@ -475,10 +502,12 @@ impl RankPairing {
             )
         });
         // One discriminator pass over the real and fake pairs together, as the reference does (so one
-        // power iteration per step, and one batch through oneDNN's kernels instead of two).
+        // power iteration per step, and one batch through oneDNN's kernels instead of two). The real
+        // images join the fake ones in the networks' precision, which the discriminator takes anyway.
+        let p = self.config.precision;
         let logits = self.discriminator.logit(
-            &Tensor::cat(&[x1, &fake1], 0),
-            &Tensor::cat(&[x2, &fake2], 0),
+            &Tensor::cat(&[&p.cast(x1), &fake1], 0),
+            &Tensor::cat(&[&p.cast(x2), &fake2], 0),
             &Tensor::cat(&[y, &y_fake], 0),
             true,
         );
@@ -601,7 +630,9 @@ pub fn traversals(
             rows.push(z);
         }
     }
-    let images = generator.forward(&Tensor::cat(&rows, 0), false);
+    let images = generator
+        .forward(&Tensor::cat(&rows, 0), false)
+        .to_kind(Kind::Float);
     let pixels = (images.permute([0, 2, 3, 1]).contiguous() * 255.0)
         .round()
         .clamp(0.0, 255.0)
@@ -758,14 +789,16 @@ mod tests {
         let x = channels_last(&Tensor::randn([2, 16, 12, 12], (Kind::Float, Device::Cpu)))
             .set_requires_grad(true);
         let w = Tensor::randn([16, 3, 6, 6], (Kind::Float, Device::Cpu)).set_requires_grad(true);
-        let direct = x.conv_transpose2d(&w, None::<Tensor>, [4, 4], [1, 1], [0, 0], 1, [1, 1]);
-        let subpixel = SubPixel::new(16, 3, 6, 4, 1, Device::Cpu).apply(&x, &w);
+        let b = Tensor::randn([3], (Kind::Float, Device::Cpu)).set_requires_grad(true);
+        let direct = x.conv_transpose2d(&w, Some(&b), [4, 4], [1, 1], [0, 0], 1, [1, 1]);
+        let subpixel = SubPixel::new(16, 3, 6, 4, 1, Device::Cpu).apply(&x, &w, Some(&b));
         assert_eq!(subpixel.size(), [2, 3, 48, 48]);
+        assert_eq!(subpixel.stride(), [6912, 1, 144, 3], "channels-last");
         let largest = |t: &Tensor| t.abs().max().double_value(&[]);
         assert!(largest(&(&direct - &subpixel)) < 1e-5 * largest(&direct));
         let g = Tensor::randn([2, 3, 48, 48], (Kind::Float, Device::Cpu));
         let grads = |y: &Tensor| {
-            Tensor::run_backward(&[(y * &g).sum(Kind::Float)], &[&x, &w], false, false)
+            Tensor::run_backward(&[(y * &g).sum(Kind::Float)], &[&x, &w, &b], false, false)
         };
         for (a, b) in grads(&direct).iter().zip(&grads(&subpixel)) {
             assert!(largest(&(a - b)) < 1e-5 * largest(a));
