@@ -127,9 +127,55 @@ at::Tensor leaky_relu_mask(const at::Tensor& grad, const at::Tensor& y, double s
   return out;
 }
 
+// Transposes a 32 x 32 tile of 16-bit values: row i of `dst` (rows `dst_stride` apart) gets column i of
+// `src`. Five rounds in registers; in the round of block size b, rows i and i + b exchange their
+// off-diagonal b x b blocks. With `streaming` the rows are stored non-temporally (64-byte aligned).
+__attribute__((target("avx512f,avx512bw"))) void transpose_tile_u16(const uint16_t* src, int64_t src_stride,
+                                                                   uint16_t* dst, int64_t dst_stride,
+                                                                   bool streaming) {
+  __m512i r[32];
+  for (int i = 0; i < 32; ++i) {
+    r[i] = _mm512_loadu_si512(src + i * src_stride);
+  }
+  for (int b = 16; b >= 1; b /= 2) {
+    alignas(64) uint16_t keep_low[32], keep_high[32];
+    for (int j = 0; j < 32; ++j) {
+      // Indices 32 and up pick from row i + b. Row i keeps its element j where (j & b) == 0 and takes
+      // row i + b's element j - b elsewhere; row i + b takes row i's element j + b where (j & b) == 0.
+      keep_low[j] = static_cast<uint16_t>((j & b) ? 32 + j - b : j);
+      keep_high[j] = static_cast<uint16_t>((j & b) ? 32 + j : j + b);
+    }
+    const __m512i low = _mm512_load_si512(keep_low), high = _mm512_load_si512(keep_high);
+    for (int i = 0; i < 32; ++i) {
+      if (i & b) {
+        continue;
+      }
+      const __m512i a = r[i], c = r[i + b];
+      r[i] = _mm512_permutex2var_epi16(a, low, c);
+      r[i + b] = _mm512_permutex2var_epi16(a, high, c);
+    }
+  }
+  for (int i = 0; i < 32; ++i) {
+    if (streaming) {
+      _mm512_stream_si512(reinterpret_cast<__m512i*>(dst + i * dst_stride), r[i]);
+    } else {
+      _mm512_storeu_si512(dst + i * dst_stride, r[i]);
+    }
+  }
+}
+
+bool has_avx512bw() {
+  static const bool has = __builtin_cpu_supports("avx512bw");
+  return has;
+}
+
 // A channels-last (N, C, H, W) tensor of 2-byte values as a channels-last (C, N, H, W) one: memory
-// N,H,W,C to C,H,W,N, one N x C transpose per pixel (ATen's strided copy of this permutation runs at a
-// twentieth of a plain copy's speed).
+// N,H,W,C to C,H,W,N, one N x C transpose per pixel, in 32 x 32 tiles (ATen's strided copy of this
+// permutation runs at a twentieth of a plain copy's speed). Consecutive tiles go along N, so that the
+// destination rows fill in order; whole tiles are transposed in registers and streamed out when the
+// rows are aligned, partial ones element by element. Against a scalar transpose of every tile: 0.88
+// against 1.27 ms for a 256 x 64 x 12 x 12 tensor alone, and 1.03-1.05 against 1.52-1.78 ms for the
+// swaps of one bf16 training iteration (three alternating runs).
 at::Tensor swap_batch_and_channels(const at::Tensor& x) {
   TORCH_CHECK(x.element_size() == 2 && x.is_contiguous(at::MemoryFormat::ChannelsLast),
               "swap_batch_and_channels takes a channels-last tensor of 2-byte values");
@@ -137,25 +183,29 @@ at::Tensor swap_batch_and_channels(const at::Tensor& x) {
   at::Tensor out = at::empty({c, n, x.size(2), x.size(3)}, x.options().memory_format(at::MemoryFormat::ChannelsLast));
   const auto* src = reinterpret_cast<const uint16_t*>(x.data_ptr());
   auto* dst = reinterpret_cast<uint16_t*>(out.data_ptr());
-  // Tiles of 32 x 32 values: each source row segment and each destination row segment is one
-  // 64-byte cache line.
   constexpr int64_t kTile = 32;
   const int64_t n_tiles = (n + kTile - 1) / kTile, c_tiles = (c + kTile - 1) / kTile;
-  at::parallel_for(0, pixels * n_tiles * c_tiles, 1, [&](int64_t begin, int64_t end) {
+  const bool simd = has_avx512bw();
+  const bool streaming = n % kTile == 0 && reinterpret_cast<uintptr_t>(dst) % 64 == 0;
+  at::parallel_for(0, pixels * c_tiles * n_tiles, 1, [&](int64_t begin, int64_t end) {
     for (int64_t task = begin; task < end; ++task) {
+      const int64_t n0 = task % n_tiles * kTile, c0 = task / n_tiles % c_tiles * kTile;
       const int64_t p = task / (n_tiles * c_tiles);
-      const int64_t n0 = (task / c_tiles) % n_tiles * kTile, c0 = task % c_tiles * kTile;
       const int64_t n1 = std::min(n, n0 + kTile), c1 = std::min(c, c0 + kTile);
-      uint16_t tile[kTile][kTile];
-      for (int64_t ni = n0; ni < n1; ++ni) {
-        std::memcpy(tile[ni - n0], src + (ni * pixels + p) * c + c0, (c1 - c0) * sizeof(uint16_t));
+      const uint16_t* from = src + (n0 * pixels + p) * c + c0;
+      uint16_t* to = dst + (c0 * pixels + p) * n + n0;
+      if (simd && n1 - n0 == kTile && c1 - c0 == kTile) {
+        transpose_tile_u16(from, pixels * c, to, pixels * n, streaming);
+        continue;
       }
-      for (int64_t ci = c0; ci < c1; ++ci) {
-        uint16_t* d = dst + (ci * pixels + p) * n + n0;
+      for (int64_t ci = 0; ci < c1 - c0; ++ci) {
         for (int64_t ni = 0; ni < n1 - n0; ++ni) {
-          d[ni] = tile[ni][ci - c0];
+          to[ci * pixels * n + ni] = from[ni * pixels * c + ci];
         }
       }
+    }
+    if (streaming) {
+      _mm_sfence();
     }
   });
   return out;

@@ -161,8 +161,15 @@ mod tests {
     #[test]
     fn bf16_matches_the_unfused_layer_with_either_weight_gradient() {
         tch::manual_seed(1);
-        for (inputs, outputs, side) in [(3, 16, 24), (32, 64, 6)] {
-            let c = case(Kind::BFloat16, 8, inputs, outputs, side);
+        // With 40 or 64 images and 32 or more channels the transposes behind the weight gradient by
+        // convolution run whole 32 x 32 tiles (with 64 images streamed), and partial ones elsewhere.
+        for (n, inputs, outputs, side) in [
+            (8, 3, 16, 24),
+            (8, 32, 64, 6),
+            (40, 48, 32, 6),
+            (64, 32, 64, 6),
+        ] {
+            let c = case(Kind::BFloat16, n, inputs, outputs, side);
             for how in [WeightGradient::Native, WeightGradient::ByConvolution] {
                 let (expected, fused) = unfused_and_fused(&c, how);
                 // The fused output is rounded to bf16 once (after the activation) instead of twice, and
@@ -171,7 +178,7 @@ mod tests {
                     &expected,
                     &fused,
                     2e-2,
-                    &format!("{how:?} {inputs}->{outputs}"),
+                    &format!("{how:?} {n} x {inputs}->{outputs}"),
                 );
             }
         }
