@@ -243,7 +243,7 @@ impl Generator {
         p.uncast(out) + layer.1.view([1, -1, 1, 1])
     }
 
-    /// Images in [0, 1], N x 3 x 48 x 48 channels-last, in the generator's precision.
+    /// Images in [0, 1], N x 3 x 48 x 48 channels-last, fp32.
     pub fn forward(&self, z: &Tensor, train: bool) -> Tensor {
         let p = self.precision;
         let h = p
@@ -264,15 +264,16 @@ impl Generator {
             .deconv(&h, &self.deconv2, 2, 1)
             .leaky_relu_with_slope(LEAK)
             .apply_t(&self.bn4, train);
-        // The last layer's bias and the sigmoid in the generator's precision: its images go only to
-        // the discriminator and the encoder, which cast them to that precision first thing.
-        self.deconv3_subpixel
-            .apply(
-                &p.cast(&h),
-                &p.cast(&self.deconv3.0),
-                Some(&p.cast(&self.deconv3.1)),
-            )
-            .sigmoid()
+        let out = self.deconv3_subpixel.apply(
+            &p.cast(&h),
+            &p.cast(&self.deconv3.0),
+            Some(&p.cast(&self.deconv3.1)),
+        );
+        // The sigmoid in fp32. Run in bf16, its saved output is too coarse near 0 and 1 for the
+        // gradient s (1 - s) (0.998 rounds to 1 and passes no gradient), where the images'
+        // backgrounds sit: a Push n=1 run with it reached 0.946 / 0.884 / 0.964 / 0.975 at 8,000
+        // iterations, where five seeds without it all met the targets.
+        p.uncast(out).sigmoid()
     }
 }
 
@@ -502,12 +503,12 @@ impl RankPairing {
             )
         });
         // One discriminator pass over the real and fake pairs together, as the reference does (so one
-        // power iteration per step, and one batch through oneDNN's kernels instead of two). The real
-        // images join the fake ones in the networks' precision, which the discriminator takes anyway.
+        // power iteration per step, and one batch through oneDNN's kernels instead of two). The pairs
+        // are joined in the networks' precision, which the discriminator casts them to anyway.
         let p = self.config.precision;
         let logits = self.discriminator.logit(
-            &Tensor::cat(&[&p.cast(x1), &fake1], 0),
-            &Tensor::cat(&[&p.cast(x2), &fake2], 0),
+            &Tensor::cat(&[p.cast(x1), p.cast(&fake1)], 0),
+            &Tensor::cat(&[p.cast(x2), p.cast(&fake2)], 0),
             &Tensor::cat(&[y, &y_fake], 0),
             true,
         );
@@ -630,9 +631,7 @@ pub fn traversals(
             rows.push(z);
         }
     }
-    let images = generator
-        .forward(&Tensor::cat(&rows, 0), false)
-        .to_kind(Kind::Float);
+    let images = generator.forward(&Tensor::cat(&rows, 0), false);
     let pixels = (images.permute([0, 2, 3, 1]).contiguous() * 255.0)
         .round()
         .clamp(0.0, 255.0)
