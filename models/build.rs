@@ -34,5 +34,6 @@ fn main() {
         .flag("-Wall")
         .file("csrc/conv_leaky.cpp")
         .file("csrc/spectral_norm.cpp")
+        .file("csrc/adam.cpp")
         .compile("wsc_csrc");
 }

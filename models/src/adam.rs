@@ -4,23 +4,37 @@
 use std::collections::HashMap;
 use std::path::Path;
 
+use std::ffi::c_char;
+
 use tch::{nn::VarStore, Kind, Tensor};
+use torch_sys::C_tensor;
+
+extern "C" {
+    #[allow(clippy::too_many_arguments)]
+    fn wsc_adam_update(
+        p: *const C_tensor,
+        grad: *const C_tensor,
+        m: *const C_tensor,
+        u: *const C_tensor,
+        first_weight: f64,
+        beta2: f64,
+        root_scale: f64,
+        eps_scaled: f64,
+    ) -> *mut c_char;
+}
 
 /// Adam (Kingma and Ba 2015) over every trainable variable of one VarStore. It takes over the
 /// variables' storage (see [`flatten`]), so a store has one optimiser.
 ///
 /// The variables are moved into one flat buffer (each stays a tensor of its own shape, now a view of
-/// that buffer), and so are both moments: a step is seven kernels over the whole network instead of
-/// seven per tensor, and a target network laid out alike is averaged in one. Gradients come from
-/// `autograd::grad` restricted to these
-/// variables (nothing accumulates into `.grad`, so there is nothing to zero) and are concatenated
-/// into one buffer.
+/// that buffer), and so are both moments: a step is one pass of one kernel (C++, `csrc/adam.cpp`) over
+/// the whole network instead of a few kernels per tensor, and a target network laid out alike is
+/// averaged in one. Gradients come from `autograd::grad` restricted to these variables (nothing
+/// accumulates into `.grad`, so there is nothing to zero) and are concatenated into one buffer.
 ///
-/// The second moment is kept as `v / (1 - beta2)`, which turns its update into `u = beta2 * u + g^2`:
-/// one in-place `mul_` and one `addcmul_` (libtorch's C API has no scaled `addcmul_`). With `lerp_` for
-/// the first moment and the step size folded into the denominator, a step has one temporary. The state
-/// is saved as it is kept (`u.<name>`), so a resumed run continues bit for bit; checkpoints that hold
-/// the usual `v.<name>` load too.
+/// The second moment is kept as `v / (1 - beta2)`, which turns its update into `u = beta2 * u + g^2`,
+/// and the step size is folded into the denominator. The state is saved as it is kept (`u.<name>`),
+/// so a resumed run continues bit for bit; checkpoints that hold the usual `v.<name>` load too.
 #[derive(Debug)]
 pub struct Adam {
     /// Sorted by name; each a view of `flat`.
@@ -100,14 +114,26 @@ impl Adam {
         // d = sqrt(u) * (-sqrt((1 - beta2) / c2) / step) - eps / step.
         let root_scale = -((1.0 - self.beta2) / correction2).sqrt() / step_size;
         let eps_scaled = -self.eps / step_size;
+        // One pass over the four buffers (`models/csrc/adam.cpp`): as libtorch operations the update
+        // was seven kernels and about twenty passes, bound by memory bandwidth (bench/RESULTS.md).
+        let (beta1, beta2) = (self.beta1, self.beta2);
         let update = |p: &mut Tensor, g: &Tensor, m: &mut Tensor, u: &mut Tensor| {
-            let _ = m.lerp_(g, 1.0 - self.beta1);
-            let _ = u.g_mul_scalar_(self.beta2).addcmul_(g, g);
-            let mut denominator = u.sqrt();
-            let _ = denominator
-                .g_mul_scalar_(root_scale)
-                .g_add_scalar_(eps_scaled);
-            let _ = p.addcdiv_(m, &denominator);
+            // SAFETY: four live tensors for the duration of the call, which follows
+            // `native::run`'s conventions.
+            unsafe {
+                crate::native::run("adam_update", || {
+                    wsc_adam_update(
+                        p.as_ptr(),
+                        g.as_ptr(),
+                        m.as_ptr(),
+                        u.as_ptr(),
+                        1.0 - beta1,
+                        beta2,
+                        root_scale,
+                        eps_scaled,
+                    )
+                })
+            }
         };
         tch::no_grad(|| {
             if grads.iter().all(Tensor::defined) {
@@ -277,13 +303,17 @@ mod tests {
 
     #[test]
     fn minimises_a_quadratic_and_matches_torch_adam() {
-        // The same problem with libtorch's own Adam: both must follow the same trajectory.
+        // The same problem with libtorch's own Adam: both must follow the same trajectory. 37 + 20
+        // values, so the update kernel runs whole 16-value steps and a tail.
         let run = |ours: bool| {
             let vs = VarStore::new(Device::Cpu);
+            let cpu = (Kind::Float, Device::Cpu);
             let x = vs
                 .root()
-                .var_copy("x", &Tensor::from_slice(&[3.0f32, -2.0]));
-            let target = Tensor::from_slice(&[1.0f32, 1.0]);
+                .var_copy("x", &Tensor::linspace(-3.0, 3.0, 37, cpu));
+            let y = vs
+                .root()
+                .var_copy("y", &Tensor::linspace(2.0, -2.0, 20, cpu).view([4, 5]));
             let mut mine = Adam::new(&vs, 0.1, 0.5, 0.999);
             let mut theirs = nn::OptimizerConfig::build(
                 nn::Adam {
@@ -296,14 +326,15 @@ mod tests {
             )
             .unwrap();
             for _ in 0..200 {
-                let loss = (&x - &target).square().sum(Kind::Float);
+                let loss =
+                    (&x - 1.0).square().sum(Kind::Float) + (&y - 1.0).square().sum(Kind::Float);
                 if ours {
                     mine.backward_step(&loss);
                 } else {
                     theirs.backward_step(&loss);
                 }
             }
-            Vec::<f32>::try_from(&x.detach()).unwrap()
+            Vec::<f32>::try_from(&Tensor::cat(&[x.detach(), y.detach().view([-1])], 0)).unwrap()
         };
         let (a, b) = (run(true), run(false));
         for (p, q) in a.iter().zip(&b) {

@@ -1,6 +1,6 @@
-//! Calling the crate's C++ part (`models/csrc/`): its entry points take tch's tensor handles, write a
-//! new handle on success and return null, or return libtorch's error message (to be released with
-//! `free`).
+//! Calling the crate's C++ part (`models/csrc/`): its entry points take tch's tensor handles and
+//! return null on success (those that make a tensor write its new handle to an out pointer first), or
+//! libtorch's error message, to be released with `free`.
 
 use std::ffi::{c_char, CStr};
 
@@ -20,15 +20,30 @@ pub(crate) unsafe fn tensor_from(
     call: impl FnOnce(*mut *mut C_tensor) -> *mut c_char,
 ) -> Tensor {
     let mut out: *mut C_tensor = std::ptr::null_mut();
-    let error = call(&mut out);
-    // SAFETY: by the conventions, a non-null result is a C string from strdup, and otherwise `out` is
-    // a new handle that nothing else owns.
+    // SAFETY: as the caller promises; on success `out` is a new handle that nothing else owns.
     unsafe {
-        if !error.is_null() {
+        run(what, || call(&mut out));
+        Tensor::from_ptr(out)
+    }
+}
+
+/// Runs one entry point that returns no tensor.
+///
+/// # Panics
+/// As [`tensor_from`].
+///
+/// # Safety
+/// `call` must invoke an entry point with those conventions, passing handles of tensors that stay live
+/// for the call.
+pub(crate) unsafe fn run(what: &str, call: impl FnOnce() -> *mut c_char) {
+    let error = call();
+    if !error.is_null() {
+        // SAFETY: by the conventions, a non-null result is a C string from strdup.
+        let message = unsafe {
             let message = CStr::from_ptr(error).to_string_lossy().into_owned();
             libc::free(error.cast());
-            panic!("{what}: {message}");
-        }
-        Tensor::from_ptr(out)
+            message
+        };
+        panic!("{what}: {message}");
     }
 }
