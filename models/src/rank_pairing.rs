@@ -264,16 +264,18 @@ impl Generator {
             .deconv(&h, &self.deconv2, 2, 1)
             .leaky_relu_with_slope(LEAK)
             .apply_t(&self.bn4, train);
-        let out = self.deconv3_subpixel.apply(
-            &p.cast(&h),
-            &p.cast(&self.deconv3.0),
-            Some(&p.cast(&self.deconv3.1)),
-        );
+        let out = self
+            .deconv3_subpixel
+            .apply(&p.cast(&h), &p.cast(&self.deconv3.0));
+        // The bias after the cast back, in fp32, as in the other transposed convolutions. Inside the
+        // bf16 convolution (a98bbcb) the bias and its gradient were rounded to bf16, and Push n=1
+        // missed the hand's targets on three seeds of four (results/representation.md).
+        let out = p.uncast(out) + self.deconv3.1.view([1, -1, 1, 1]);
         // The sigmoid in fp32. Run in bf16, its saved output is too coarse near 0 and 1 for the
         // gradient s (1 - s) (0.998 rounds to 1 and passes no gradient), where the images'
         // backgrounds sit: a Push n=1 run with it reached 0.946 / 0.884 / 0.964 / 0.975 at 8,000
         // iterations, where five seeds without it all met the targets.
-        p.uncast(out).sigmoid()
+        out.sigmoid()
     }
 }
 
@@ -289,9 +291,9 @@ impl Generator {
 /// forward + backward from 5.1 to 2.7 ms for 64 images in PyTorch on one thread (bench/RESULTS.md).
 ///
 /// The phases are the outer channel index (channel `(ry * stride + rx) * outputs + o`), so that on
-/// channels-last tensors the rearrangement moves whole pixels (`outputs` values) and the bias of
-/// output channel o repeats `stride^2` times. libtorch's `pixel_shuffle` takes the phases inner
-/// (`o * stride^2 + phase`) and moves single values: 0.30 ms for 64 bf16 images here, 20 times a copy.
+/// channels-last tensors the rearrangement moves whole pixels (`outputs` values). libtorch's
+/// `pixel_shuffle` takes the phases inner (`o * stride^2 + phase`) and moves single values: 0.30 ms
+/// for 64 bf16 images here, 20 times a copy.
 #[derive(Debug)]
 struct SubPixel {
     /// For each weight of the 3x3 convolution, its index in the flattened transposed-convolution
@@ -347,8 +349,8 @@ impl SubPixel {
         }
     }
 
-    /// The transposed convolution of `x` (channels-last) with `weight` and `bias`; channels-last.
-    fn apply(&self, x: &Tensor, weight: &Tensor, bias: Option<&Tensor>) -> Tensor {
+    /// The transposed convolution of `x` (channels-last) with `weight`, without bias; channels-last.
+    fn apply(&self, x: &Tensor, weight: &Tensor) -> Tensor {
         let padded = Tensor::cat(
             &[
                 weight.reshape([-1]),
@@ -357,8 +359,7 @@ impl SubPixel {
             0,
         );
         let phases = channels_last(&padded.take(&self.index));
-        let bias = bias.map(|b| b.repeat([self.stride * self.stride]));
-        let out = x.conv2d(&phases, bias.as_ref(), [1, 1], [1, 1], [1, 1], 1);
+        let out = x.conv2d(&phases, None::<Tensor>, [1, 1], [1, 1], [1, 1], 1);
         depth_to_space(&out, self.stride)
     }
 }
@@ -788,20 +789,54 @@ mod tests {
         let x = channels_last(&Tensor::randn([2, 16, 12, 12], (Kind::Float, Device::Cpu)))
             .set_requires_grad(true);
         let w = Tensor::randn([16, 3, 6, 6], (Kind::Float, Device::Cpu)).set_requires_grad(true);
-        let b = Tensor::randn([3], (Kind::Float, Device::Cpu)).set_requires_grad(true);
-        let direct = x.conv_transpose2d(&w, Some(&b), [4, 4], [1, 1], [0, 0], 1, [1, 1]);
-        let subpixel = SubPixel::new(16, 3, 6, 4, 1, Device::Cpu).apply(&x, &w, Some(&b));
+        let direct = x.conv_transpose2d(&w, None::<Tensor>, [4, 4], [1, 1], [0, 0], 1, [1, 1]);
+        let subpixel = SubPixel::new(16, 3, 6, 4, 1, Device::Cpu).apply(&x, &w);
         assert_eq!(subpixel.size(), [2, 3, 48, 48]);
         assert_eq!(subpixel.stride(), [6912, 1, 144, 3], "channels-last");
         let largest = |t: &Tensor| t.abs().max().double_value(&[]);
         assert!(largest(&(&direct - &subpixel)) < 1e-5 * largest(&direct));
         let g = Tensor::randn([2, 3, 48, 48], (Kind::Float, Device::Cpu));
         let grads = |y: &Tensor| {
-            Tensor::run_backward(&[(y * &g).sum(Kind::Float)], &[&x, &w, &b], false, false)
+            Tensor::run_backward(&[(y * &g).sum(Kind::Float)], &[&x, &w], false, false)
         };
         for (a, b) in grads(&direct).iter().zip(&grads(&subpixel)) {
             assert!(largest(&(a - b)) < 1e-5 * largest(a));
         }
+    }
+
+    #[test]
+    fn a_bf16_generator_applies_its_last_bias_in_fp32() {
+        // A change of the last bias far below bf16's resolution at 1 (1/128) must move every pixel
+        // by the sigmoid's slope times the change, as it does in fp32; rounded to bf16 with the
+        // convolution's output, it moved nothing.
+        let model = RankPairing::new(
+            2,
+            &[0, 1],
+            RankPairingConfig {
+                precision: Precision::Bf16,
+                ..Default::default()
+            },
+            Device::Cpu,
+        );
+        let z = Tensor::randn([4, 2], (Kind::Float, Device::Cpu));
+        let mut bias = model.generator.deconv3.1.shallow_clone();
+        let mut images = |bias_value: f64| {
+            tch::no_grad(|| {
+                let _ = bias.fill_(bias_value);
+            });
+            tch::no_grad(|| model.generator.forward(&z, false))
+        };
+        let step = 1e-3;
+        let (before, after) = (images(1.0), images(1.0 + step));
+        let expected = &before * (1.0 - &before) * step;
+        let error = ((&after - &before) - &expected)
+            .abs()
+            .max()
+            .double_value(&[]);
+        assert!(
+            error < 0.05 * expected.max().double_value(&[]),
+            "largest deviation {error} from the fp32 slope"
+        );
     }
 
     #[test]
