@@ -808,7 +808,7 @@ mod tests {
     fn a_bf16_generator_applies_its_last_bias_in_fp32() {
         // A change of the last bias far below bf16's resolution at 1 (1/128) must move every pixel
         // by the sigmoid's slope times the change, as it does in fp32; rounded to bf16 with the
-        // convolution's output, it moved nothing.
+        // convolution's output, it leaves most pixels where they were.
         let model = RankPairing::new(
             2,
             &[0, 1],
