@@ -823,8 +823,8 @@ mod tests {
         let mut images = |bias_value: f64| {
             tch::no_grad(|| {
                 let _ = bias.fill_(bias_value);
-            });
-            tch::no_grad(|| model.generator.forward(&z, false))
+                model.generator.forward(&z, false)
+            })
         };
         let step = 1e-3;
         let (before, after) = (images(1.0), images(1.0 + step));
