@@ -9,7 +9,11 @@
 //! * `encoder.safetensors`: the encoder's weights (PyTorch users can load them with `safetensors`);
 //! * `z_range.json`: per-dimension min and max of the encoder mean over the training images;
 //! * `metrics.json`: Pearson correlation of latent k with factor k, train and eval, at the end;
-//! * `metrics.jsonl`: the same, with losses and speed, every `eval_every` iterations;
+//! * `metrics.jsonl`: the same, with losses, speed and the pair agreement, every `eval_every` iterations;
+//! * `best/`: `model.json`, `encoder.safetensors`, `z_range.json` and `metrics.json` of the evaluation
+//!   with the highest mean pair agreement so far, a model choice that needs only the weak labels (the
+//!   Pearson numbers need true factors): on Push n=1 the hand's correlation falls after about 10,000
+//!   iterations, and the agreement with it (results/representation.md);
 //! * `checkpoint/`: all three networks, their optimisers and the sampler state, every `checkpoint_every`
 //!   and at the end ([`load_generator`] reads the generator from there).
 
@@ -23,7 +27,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
-use crate::metrics::diagonal_correlations;
+use crate::metrics::{diagonal_correlations, pair_agreement};
 use crate::rank_pairing::{
     encode_means, images_to_tensor, Encoder, Generator, Losses, RankPairing, RankPairingConfig,
 };
@@ -165,6 +169,23 @@ pub struct EvalRecord {
     /// Pearson(latent k, factor k) per factor; NaN (null in JSON) for constant factors.
     pub pearson_train: Vec<Option<f64>>,
     pub pearson_eval: Vec<Option<f64>>,
+    /// Per factor, the fraction of the dataset's labelled pairs whose encoder means (of the training
+    /// images) are ordered as their label says; null for unlabelled factors. Absent in runs from
+    /// before it was recorded.
+    #[serde(default)]
+    pub pair_agreement: Vec<Option<f64>>,
+}
+
+impl EvalRecord {
+    /// Mean pair agreement over the labelled factors: what `best/` is chosen by.
+    pub fn mean_pair_agreement(&self) -> Option<f64> {
+        mean(self.pair_agreement.iter().flatten().copied())
+    }
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    (n > 0).then(|| sum / n as f64)
 }
 
 /// What is reported while training runs.
@@ -205,6 +226,8 @@ struct CheckpointState {
 }
 
 const CHECKPOINT: &str = "checkpoint";
+/// Subfolder of the output with the model of the best mean pair agreement.
+pub const BEST: &str = "best";
 
 /// Trains, evaluating on `eval`; with `resume`, continues from `out/checkpoint`.
 pub fn train(
@@ -241,6 +264,14 @@ pub fn train(
         sampler.set_word_pos(state.sampler_word_pos);
         start = state.iteration;
     }
+    let best_dir = out.join(BEST);
+    let mut best_agreement = if resume {
+        recorded_mean_agreement(&best_dir)
+    } else {
+        // A fresh run in a used folder must not keep the previous run's choice.
+        let _ = fs::remove_dir_all(&best_dir);
+        None
+    };
     let jsonl_path = out.join("metrics.jsonl");
     let mut jsonl = fs::OpenOptions::new()
         .create(true)
@@ -289,17 +320,23 @@ pub fn train(
             let speed = (iteration - i0) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
             let r = evaluate(
                 &model.encoder,
-                &train_images,
-                train.factors,
-                &eval_images,
-                eval.factors,
-                k,
+                (&train_images, train.factors),
+                (&eval_images, eval.factors),
+                &labels,
                 iteration,
                 losses,
                 speed,
             );
             writeln!(jsonl, "{}", serde_json::to_string(&r).unwrap_or_default())
                 .map_err(io(&jsonl_path))?;
+            if let Some(score) = r.mean_pair_agreement() {
+                if best_agreement.is_none_or(|best| score > best) {
+                    write_model_into(&best_dir, |dir| {
+                        write_outputs(config, &model, &train_images, &r, dir, iteration)
+                    })?;
+                    best_agreement = Some(score);
+                }
+            }
             on_event(Event::Evaluated(r.clone()));
             record = Some(r);
             window_start = (Instant::now(), iteration);
@@ -330,11 +367,9 @@ pub fn train(
         // Resumed at or past the requested budget: evaluate what the checkpoint holds.
         None => evaluate(
             &model.encoder,
-            &train_images,
-            train.factors,
-            &eval_images,
-            eval.factors,
-            k,
+            (&train_images, train.factors),
+            (&eval_images, eval.factors),
+            &labels,
             start,
             last,
             0.0,
@@ -385,36 +420,45 @@ fn check_inputs(
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
+/// Pearson numbers on both sets and the pair agreement on the training set's labelled pairs.
 fn evaluate(
     encoder: &Encoder,
-    train_images: &Tensor,
-    train_factors: &[f32],
-    eval_images: &Tensor,
-    eval_factors: &[f32],
-    k: usize,
+    (train_images, train_factors): (&Tensor, &[f32]),
+    (eval_images, eval_factors): (&Tensor, &[f32]),
+    labels: &RankLabels,
     iteration: u64,
     losses: Losses,
     speed: f64,
 ) -> EvalRecord {
-    let correlations = |images: &Tensor, factors: &[f32]| {
+    let k = labels.labelled.len();
+    let latent_means = |images: &Tensor| {
         let means = encode_means(encoder, images)
             .to_kind(Kind::Float)
             .flatten(0, -1);
-        let means = Vec::<f32>::try_from(&means).unwrap_or_default();
-        diagonal_correlations(&means, factors, k)
+        Vec::<f32>::try_from(&means).unwrap_or_default()
+    };
+    let correlations = |means: &[f32], factors: &[f32]| {
+        diagonal_correlations(means, factors, k)
             .into_iter()
             .map(|c| c.is_finite().then_some(c))
             .collect()
     };
+    let train_means = latent_means(train_images);
     EvalRecord {
         iteration,
         discriminator_loss: losses.discriminator,
         encoder_loss: losses.encoder,
         generator_loss: losses.generator,
         iterations_per_second: speed,
-        pearson_train: correlations(train_images, train_factors),
-        pearson_eval: correlations(eval_images, eval_factors),
+        pearson_train: correlations(&train_means, train_factors),
+        pearson_eval: correlations(&latent_means(eval_images), eval_factors),
+        pair_agreement: pair_agreement(
+            &train_means,
+            k,
+            labels.pairs,
+            labels.labels,
+            labels.labelled,
+        ),
     }
 }
 
@@ -472,6 +516,7 @@ fn write_outputs(
             "iteration": record.iteration,
             "pearson_train": named(&record.pearson_train),
             "pearson_eval": named(&record.pearson_eval),
+            "pair_agreement": named(&record.pair_agreement),
         }),
     )?;
     let info = ModelInfo {
@@ -489,27 +534,37 @@ fn save_checkpoint(
     state: &CheckpointState,
     dir: &Path,
 ) -> Result<(), DisentangleError> {
-    // Written next to the live checkpoint and swapped in, so a crash mid-save keeps the previous one.
+    write_model_into(dir, |partial| {
+        for (name, vs) in [
+            ("generator", &model.generator_vs),
+            ("discriminator", &model.discriminator_vs),
+            ("encoder", &model.encoder_vs),
+        ] {
+            let p = partial.join(format!("{name}.safetensors"));
+            vs.save(&p).map_err(torch(&p))?;
+        }
+        for (name, opt) in [
+            ("generator", &model.generator_opt),
+            ("discriminator", &model.discriminator_opt),
+            ("encoder", &model.encoder_opt),
+        ] {
+            let p = partial.join(format!("{name}.adam.safetensors"));
+            opt.save(&p).map_err(torch(&p))?;
+        }
+        write_json(&partial.join("state.json"), state)
+    })
+}
+
+/// Fills a folder next to `dir` with `write` and swaps it in, so a crash mid-write keeps the previous
+/// contents of `dir`.
+fn write_model_into(
+    dir: &Path,
+    write: impl FnOnce(&Path) -> Result<(), DisentangleError>,
+) -> Result<(), DisentangleError> {
     let partial = dir.with_extension("partial");
     let _ = fs::remove_dir_all(&partial);
     fs::create_dir_all(&partial).map_err(io(&partial))?;
-    for (name, vs) in [
-        ("generator", &model.generator_vs),
-        ("discriminator", &model.discriminator_vs),
-        ("encoder", &model.encoder_vs),
-    ] {
-        let p = partial.join(format!("{name}.safetensors"));
-        vs.save(&p).map_err(torch(&p))?;
-    }
-    for (name, opt) in [
-        ("generator", &model.generator_opt),
-        ("discriminator", &model.discriminator_opt),
-        ("encoder", &model.encoder_opt),
-    ] {
-        let p = partial.join(format!("{name}.adam.safetensors"));
-        opt.save(&p).map_err(torch(&p))?;
-    }
-    write_json(&partial.join("state.json"), state)?;
+    write(&partial)?;
     let old = dir.with_extension("old");
     let _ = fs::remove_dir_all(&old);
     if dir.exists() {
@@ -518,6 +573,14 @@ fn save_checkpoint(
     fs::rename(&partial, dir).map_err(io(dir))?;
     let _ = fs::remove_dir_all(&old);
     Ok(())
+}
+
+/// The mean pair agreement recorded in `dir/metrics.json` (`best/` of an earlier session of the run).
+fn recorded_mean_agreement(dir: &Path) -> Option<f64> {
+    let text = fs::read_to_string(dir.join("metrics.json")).ok()?;
+    let metrics: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let agreement = metrics.get("pair_agreement")?.as_object()?;
+    mean(agreement.values().filter_map(serde_json::Value::as_f64))
 }
 
 fn load_checkpoint(

@@ -30,6 +30,33 @@ pub fn diagonal_correlations(latents: &[f32], factors: &[f32], k: usize) -> Vec<
         .collect()
 }
 
+/// Per factor, the fraction of labelled pairs whose latents are ordered as their rank label says
+/// (label 1: the first image's factor is the smaller); `None` for factors without labels. It needs only
+/// the weak labels, so it measures an encoder on data without true factor values. `latents` is
+/// row-major M x K, `labels` row-major (pairs) x K.
+pub fn pair_agreement(
+    latents: &[f32],
+    k: usize,
+    pairs: &[[usize; 2]],
+    labels: &[u8],
+    labelled: &[bool],
+) -> Vec<Option<f64>> {
+    (0..k)
+        .map(|j| {
+            labelled[j].then(|| {
+                let agreeing = pairs
+                    .iter()
+                    .zip(labels.chunks_exact(k))
+                    .filter(|([a, b], row)| {
+                        u8::from(latents[a * k + j] < latents[b * k + j]) == row[j]
+                    })
+                    .count();
+                agreeing as f64 / pairs.len().max(1) as f64
+            })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -46,5 +73,21 @@ mod tests {
             (c[0] - 1.0).abs() < 1e-6 && (c[1] + 1.0).abs() < 1e-6,
             "{c:?}"
         );
+    }
+
+    #[test]
+    fn pair_agreement_counts_pairs_ordered_as_labelled() {
+        // Three images, K = 2: latent 0 rises with the image index, latent 1 falls.
+        let latents = [0.0f32, 2.0, 1.0, 1.0, 2.0, 0.0];
+        let pairs = [[0, 1], [1, 2], [2, 0], [0, 2]];
+        // Factor 0's labels say "first smaller" for the first two and the last pair, matching latent 0
+        // on all four; the same labels for factor 1, whose latent runs the other way, match none.
+        let labels = [1, 1, 1, 1, 0, 0, 1, 1];
+        let a = pair_agreement(&latents, 2, &pairs, &labels, &[true, true]);
+        assert_eq!(a, vec![Some(1.0), Some(0.0)]);
+        // Factor 0 labels the last two pairs the wrong way round; factor 1 is unlabelled.
+        let half = [1, 1, 1, 0, 1, 1, 0, 0];
+        let a = pair_agreement(&latents, 2, &pairs, &half, &[true, false]);
+        assert_eq!(a, vec![Some(0.5), None]);
     }
 }

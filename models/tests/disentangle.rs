@@ -144,6 +144,56 @@ fn training_writes_every_output_and_resumes_exactly() {
     assert!(a == b, "resuming must reproduce the uninterrupted run");
     let (info, _, _) = disentangle::load_encoder(split.path()).unwrap();
     assert_eq!((info.latents, info.iterations), (2, 5));
+
+    // best/ holds the evaluation of the highest mean pair agreement, across the resume too.
+    let best_of = |dir: &Path| -> (u64, Vec<u8>) {
+        let records: Vec<disentangle::EvalRecord> =
+            std::fs::read_to_string(dir.join("metrics.jsonl"))
+                .unwrap()
+                .lines()
+                .map(|l| serde_json::from_str(l).unwrap())
+                .collect();
+        for r in &records {
+            let a = &r.pair_agreement;
+            assert!(
+                a.len() == 2 && a[1].is_none(),
+                "factor b is unlabelled: {a:?}"
+            );
+            assert!((0.0..=1.0).contains(&a[0].unwrap()), "{a:?}");
+        }
+        // The first of equal scores is kept: a later one must beat it.
+        let best = records.iter().fold(&records[0], |b, r| {
+            if r.mean_pair_agreement() > b.mean_pair_agreement() {
+                r
+            } else {
+                b
+            }
+        });
+        let best_dir = dir.join(disentangle::BEST);
+        let (info, _, _) = disentangle::load_encoder(&best_dir).unwrap();
+        assert_eq!(info.iterations, best.iteration, "{records:?}");
+        let metrics: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(best_dir.join("metrics.json")).unwrap())
+                .unwrap();
+        assert_eq!(
+            metrics["pair_agreement"]["a"],
+            best.pair_agreement[0].unwrap()
+        );
+        assert!(best_dir.join("z_range.json").exists());
+        (
+            best.iteration,
+            std::fs::read(best_dir.join("encoder.safetensors")).unwrap(),
+        )
+    };
+    // Split where the uninterrupted run also evaluates, so both runs choose among the same evaluations.
+    let split_at_4 = tempfile::tempdir().unwrap();
+    run(&d, &config(4), split_at_4.path(), false).unwrap();
+    run(&d, &config(5), split_at_4.path(), true).unwrap();
+    assert!(
+        best_of(straight.path()) == best_of(split_at_4.path()),
+        "a resumed run must choose the same best model"
+    );
+    best_of(split.path());
 }
 
 fn a_run_that_goes_nan_stops_and_keeps_the_last_good_checkpoint() {

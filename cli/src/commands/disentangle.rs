@@ -124,7 +124,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 }
             }
             Event::Evaluated(r) => {
-                let summary = summarise(&names, &r.pearson_eval);
+                let mut summary = summarise(&names, &r.pearson_eval);
+                if let Some(a) = r.mean_pair_agreement() {
+                    summary.push_str(&format!(" pair_agreement={a:.4}"));
+                }
                 if bar.is_hidden() {
                     tracing::info!(
                         iteration = r.iteration,
@@ -160,6 +163,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "pearson(latent k, factor k), eval:  {}",
         summarise(&names, &last.pearson_eval)
     );
+    let best = records
+        .iter()
+        .filter_map(|r| Some((r.mean_pair_agreement()?, r)))
+        .max_by(|a, b| a.0.total_cmp(&b.0));
+    if let Some((agreement, r)) = best {
+        println!(
+            "best mean pair agreement {agreement:.4} at iteration {} (eval pearson {}) in {}",
+            r.iteration,
+            summarise(&names, &r.pearson_eval),
+            args.out.join(disentangle::BEST).display()
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 
