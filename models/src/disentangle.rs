@@ -535,19 +535,17 @@ fn save_checkpoint(
     dir: &Path,
 ) -> Result<(), DisentangleError> {
     write_model_into(dir, |partial| {
-        for (name, vs) in [
-            ("generator", &model.generator_vs),
-            ("discriminator", &model.discriminator_vs),
-            ("encoder", &model.encoder_vs),
+        for (name, vs, opt) in [
+            ("generator", &model.generator_vs, &model.generator_opt),
+            (
+                "discriminator",
+                &model.discriminator_vs,
+                &model.discriminator_opt,
+            ),
+            ("encoder", &model.encoder_vs, &model.encoder_opt),
         ] {
             let p = partial.join(format!("{name}.safetensors"));
             vs.save(&p).map_err(torch(&p))?;
-        }
-        for (name, opt) in [
-            ("generator", &model.generator_opt),
-            ("discriminator", &model.discriminator_opt),
-            ("encoder", &model.encoder_opt),
-        ] {
             let p = partial.join(format!("{name}.adam.safetensors"));
             opt.save(&p).map_err(torch(&p))?;
         }
@@ -594,19 +592,21 @@ fn load_checkpoint(
         .map_err(|e| DisentangleError::Resume(format!("{}: {e}", state_path.display())))?;
     let resume_err =
         |p: &Path, e: tch::TchError| DisentangleError::Resume(format!("{}: {e}", p.display()));
-    for (name, vs) in [
-        ("generator", &mut model.generator_vs),
-        ("discriminator", &mut model.discriminator_vs),
-        ("encoder", &mut model.encoder_vs),
+    for (name, vs, opt) in [
+        (
+            "generator",
+            &mut model.generator_vs,
+            &mut model.generator_opt,
+        ),
+        (
+            "discriminator",
+            &mut model.discriminator_vs,
+            &mut model.discriminator_opt,
+        ),
+        ("encoder", &mut model.encoder_vs, &mut model.encoder_opt),
     ] {
         let p = dir.join(format!("{name}.safetensors"));
         vs.load(&p).map_err(|e| resume_err(&p, e))?;
-    }
-    for (name, opt) in [
-        ("generator", &mut model.generator_opt),
-        ("discriminator", &mut model.discriminator_opt),
-        ("encoder", &mut model.encoder_opt),
-    ] {
         let p = dir.join(format!("{name}.adam.safetensors"));
         opt.load(&p).map_err(|e| resume_err(&p, e))?;
     }
