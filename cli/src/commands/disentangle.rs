@@ -163,10 +163,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "pearson(latent k, factor k), eval:  {}",
         summarise(&names, &last.pearson_eval)
     );
+    // The first of equal scores, as training keeps it in best/.
     let best = records
         .iter()
         .filter_map(|r| Some((r.mean_pair_agreement()?, r)))
-        .max_by(|a, b| a.0.total_cmp(&b.0));
+        .reduce(|best, next| if next.0 > best.0 { next } else { best });
     if let Some((agreement, r)) = best {
         println!(
             "best mean pair agreement {agreement:.4} at iteration {} (eval pearson {}) in {}",
