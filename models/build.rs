@@ -31,6 +31,11 @@ fn main() {
         .flag("-isystem")
         .flag(include.join("torch/csrc/api/include").display().to_string())
         .define("_GLIBCXX_USE_CXX11_ABI", abi.as_str())
+        // ATen's `at::parallel_for` is a header template that uses the thread pool only when compiled
+        // with OpenMP (csrc/parallel.h); without it the kernels here ran on the calling thread while
+        // libtorch's other thread waited. torch-sys already links libgomp, which resolves at run time
+        // to the libgomp.so.1 that libtorch loads itself: one thread pool.
+        .flag("-fopenmp")
         .flag("-Wall")
         .file("csrc/conv_leaky.cpp")
         .file("csrc/spectral_norm.cpp")

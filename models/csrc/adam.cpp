@@ -8,7 +8,7 @@
 // four buffers and writes three.
 
 #include <ATen/ATen.h>
-#include <ATen/Parallel.h>
+#include "parallel.h"
 #include <torch/csrc/autograd/variable.h>
 
 #include <immintrin.h>
@@ -82,13 +82,21 @@ void adam_update(const at::Tensor& p, const at::Tensor& grad, const at::Tensor& 
   float* mp = m.data_ptr<float>();
   float* up = u.data_ptr<float>();
   const bool simd = has_avx512f();
-  at::parallel_for(0, p.numel(), 16384, [&](int64_t begin, int64_t end) {
+  // Whole 16-value blocks over the threads and the tail after them, so that which values take the vector
+  // path does not depend on the number of threads (it is the same arithmetic only where the compiler
+  // contracts the scalar loop into the same fused multiply-adds).
+  constexpr int64_t kBlock = 16;
+  const int64_t blocks = p.numel() / kBlock;
+  at::parallel_for(0, blocks, 1024, [&](int64_t begin, int64_t end) {
+    const int64_t at = begin * kBlock, n = (end - begin) * kBlock;
     if (simd) {
-      update_avx512(pp + begin, gp + begin, mp + begin, up + begin, end - begin, k);
+      update_avx512(pp + at, gp + at, mp + at, up + at, n, k);
     } else {
-      update_scalar(pp + begin, gp + begin, mp + begin, up + begin, end - begin, k);
+      update_scalar(pp + at, gp + at, mp + at, up + at, n, k);
     }
   });
+  const int64_t done = blocks * kBlock;
+  update_scalar(pp + done, gp + done, mp + done, up + done, p.numel() - done, k);
   // Written through raw pointers: tell autograd, as an in-place operation would, so that a graph
   // still holding these tensors refuses to backpropagate through the old values.
   for (const at::Tensor* t : {&p, &m, &u}) {

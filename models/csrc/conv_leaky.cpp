@@ -9,7 +9,7 @@
 // backward for the input and weight gradients that are needed, and the bias gradient as a sum.
 
 #include <ATen/ATen.h>
-#include <ATen/Parallel.h>
+#include "parallel.h"
 #include <ATen/core/dispatch/Dispatcher.h>
 #include <torch/csrc/autograd/custom_function.h>
 
