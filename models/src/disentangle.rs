@@ -17,6 +17,7 @@
 //! * `checkpoint/`: all three networks, their optimisers and the sampler state, every `checkpoint_every`
 //!   and at the end ([`load_generator`] reads the generator from there).
 
+use std::collections::BTreeMap;
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -183,6 +184,49 @@ impl EvalRecord {
     }
 }
 
+/// `metrics.json` of a trained model (the run's folder or `best/`): the evaluation it was written at,
+/// each value under its factor's name.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SavedMetrics {
+    pub iteration: u64,
+    pub pearson_train: BTreeMap<String, Option<f64>>,
+    pub pearson_eval: BTreeMap<String, Option<f64>>,
+    /// Absent in models from before it was recorded.
+    #[serde(default)]
+    pub pair_agreement: BTreeMap<String, Option<f64>>,
+}
+
+impl SavedMetrics {
+    fn new(factor_names: &[String], record: &EvalRecord) -> Self {
+        let named = |values: &[Option<f64>]| {
+            factor_names
+                .iter()
+                .cloned()
+                .zip(values.iter().copied())
+                .collect()
+        };
+        Self {
+            iteration: record.iteration,
+            pearson_train: named(&record.pearson_train),
+            pearson_eval: named(&record.pearson_eval),
+            pair_agreement: named(&record.pair_agreement),
+        }
+    }
+
+    /// `dir/metrics.json`.
+    pub fn read(dir: &Path) -> Result<Self, DisentangleError> {
+        let path = dir.join("metrics.json");
+        let text = fs::read_to_string(&path).map_err(io(&path))?;
+        serde_json::from_str(&text)
+            .map_err(|e| DisentangleError::Data(format!("{}: {e}", path.display())))
+    }
+
+    /// Mean pair agreement over the labelled factors, as [`EvalRecord::mean_pair_agreement`].
+    pub fn mean_pair_agreement(&self) -> Option<f64> {
+        mean(self.pair_agreement.values().flatten().copied())
+    }
+}
+
 fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
     let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
     (n > 0).then(|| sum / n as f64)
@@ -266,7 +310,9 @@ pub fn train(
     }
     let best_dir = out.join(BEST);
     let mut best_agreement = if resume {
-        recorded_mean_agreement(&best_dir)
+        SavedMetrics::read(&best_dir)
+            .ok()
+            .and_then(|m| m.mean_pair_agreement())
     } else {
         // A fresh run in a used folder must not keep the previous run's choice.
         let _ = fs::remove_dir_all(&best_dir);
@@ -502,22 +548,9 @@ fn write_outputs(
         &out.join("z_range.json"),
         &serde_json::json!({ "interest": config.interest, "dims": ranges }),
     )?;
-    let named = |values: &[Option<f64>]| -> serde_json::Map<String, serde_json::Value> {
-        config
-            .factor_names
-            .iter()
-            .cloned()
-            .zip(values.iter().map(|v| serde_json::json!(v)))
-            .collect()
-    };
     write_json(
         &out.join("metrics.json"),
-        &serde_json::json!({
-            "iteration": record.iteration,
-            "pearson_train": named(&record.pearson_train),
-            "pearson_eval": named(&record.pearson_eval),
-            "pair_agreement": named(&record.pair_agreement),
-        }),
+        &SavedMetrics::new(&config.factor_names, record),
     )?;
     let info = ModelInfo {
         kind: "rank_pairing".into(),
@@ -571,14 +604,6 @@ fn write_model_into(
     fs::rename(&partial, dir).map_err(io(dir))?;
     let _ = fs::remove_dir_all(&old);
     Ok(())
-}
-
-/// The mean pair agreement recorded in `dir/metrics.json` (`best/` of an earlier session of the run).
-fn recorded_mean_agreement(dir: &Path) -> Option<f64> {
-    let text = fs::read_to_string(dir.join("metrics.json")).ok()?;
-    let metrics: serde_json::Value = serde_json::from_str(&text).ok()?;
-    let agreement = metrics.get("pair_agreement")?.as_object()?;
-    mean(agreement.values().filter_map(serde_json::Value::as_f64))
 }
 
 fn load_checkpoint(

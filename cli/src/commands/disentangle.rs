@@ -163,18 +163,21 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "pearson(latent k, factor k), eval:  {}",
         summarise(&names, &last.pearson_eval)
     );
-    // The first of equal scores, as training keeps it in best/.
-    let best = records
-        .iter()
-        .filter_map(|r| Some((r.mean_pair_agreement()?, r)))
-        .reduce(|best, next| if next.0 > best.0 { next } else { best });
-    if let Some((agreement, r)) = best {
-        println!(
-            "best mean pair agreement {agreement:.4} at iteration {} (eval pearson {}) in {}",
-            r.iteration,
-            summarise(&names, &r.pearson_eval),
-            args.out.join(disentangle::BEST).display()
-        );
+    // What best/ holds, which after --resume may come from an earlier session of the run.
+    let best_dir = args.out.join(disentangle::BEST);
+    if let Ok(best) = disentangle::SavedMetrics::read(&best_dir) {
+        if let Some(agreement) = best.mean_pair_agreement() {
+            let eval: Vec<Option<f64>> = names
+                .iter()
+                .map(|n| best.pearson_eval.get(n).copied().flatten())
+                .collect();
+            println!(
+                "best mean pair agreement {agreement:.4} at iteration {} (eval pearson {}) in {}",
+                best.iteration,
+                summarise(&names, &eval),
+                best_dir.display()
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
