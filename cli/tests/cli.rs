@@ -457,10 +457,9 @@ print("ok", len(names))
     let lines = std::fs::read_to_string(model.join("metrics.jsonl")).unwrap();
     assert_eq!(lines.lines().count(), 3, "{lines}");
     // The closing line reports what best/ holds, over both sessions of the run.
-    let best: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(model.join("best/metrics.json")).unwrap(),
-    )
-    .unwrap();
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model.join("best/metrics.json")).unwrap())
+            .unwrap();
     let said = format!("at iteration {} (eval pearson", best["iteration"]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(
