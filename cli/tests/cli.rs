@@ -485,6 +485,24 @@ fn disentangle_names_a_damaged_dataset() {
 }
 
 #[test]
+fn disentangle_refuses_a_learning_rate_that_is_not_positive() {
+    let dir = tempfile::tempdir().unwrap();
+    // `--lr=-1e-3`: joined, so clap takes the negative number as the value.
+    for (flag, value) in [("--dis-lr", "--dis-lr=0"), ("--lr", "--lr=-1e-3")] {
+        let o = wsc(&[
+            "disentangle",
+            "--data",
+            dir.path().to_str().unwrap(),
+            "--out",
+            dir.path().join("m").to_str().unwrap(),
+            value,
+        ]);
+        assert!(!o.status.success());
+        assert!(stderr(&o).contains(flag), "{}", stderr(&o));
+    }
+}
+
+#[test]
 fn vae_trains_draws_reconstructions_and_encodes() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");

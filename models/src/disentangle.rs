@@ -157,6 +157,26 @@ pub struct DisentangleConfig {
     pub factor_names: Vec<String>,
     pub interest: Vec<usize>,
     pub model: RankPairingConfig,
+    /// A step down of every learning rate part way through; `None` keeps the reference's constant
+    /// rates.
+    pub lr_drop: Option<LearningRateDrop>,
+}
+
+/// After iteration `after` (from `after + 1` on), every learning rate is multiplied by `factor`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LearningRateDrop {
+    pub after: u64,
+    pub factor: f64,
+}
+
+impl DisentangleConfig {
+    /// The factor on the configured learning rates at `iteration`.
+    pub fn lr_scale(&self, iteration: u64) -> f64 {
+        match self.lr_drop {
+            Some(drop) if iteration > drop.after => drop.factor,
+            _ => 1.0,
+        }
+    }
 }
 
 /// One evaluation record (a line of metrics.jsonl).
@@ -340,6 +360,7 @@ pub fn train(
         // uninterrupted one.
         tch::manual_seed((config.seed.wrapping_mul(1_000_003) ^ iteration) as i64);
         let (x1, x2, y) = pairs.draw(&mut sampler, batch);
+        model.scale_learning_rates(config.lr_scale(iteration));
         let losses = model.train_step(&x1, &x2, &y);
         if !losses.all_finite() {
             let what = if [losses.discriminator, losses.encoder, losses.generator]

@@ -386,7 +386,11 @@ pub struct RankPairingConfig {
     pub batch: i64,
     /// Arithmetic of convolutions and dense layers (see [`crate::compute`]).
     pub precision: Precision,
+    /// Adam learning rate of the generator and the encoder (the reference's `gen_lr`, `enc_lr`).
     pub lr: f64,
+    /// Adam learning rate of the discriminator (the reference's `dis_lr`: 1e-3 in every simulation
+    /// config but PickupLightsColors, which uses 1e-4).
+    pub discriminator_lr: f64,
     pub beta1: f64,
     pub beta2: f64,
 }
@@ -397,6 +401,7 @@ impl Default for RankPairingConfig {
             batch: 64,
             precision: Precision::F32,
             lr: 1e-3,
+            discriminator_lr: 1e-3,
             beta1: 0.5,
             beta2: 0.999,
         }
@@ -459,14 +464,14 @@ impl RankPairing {
         let generator = Generator::new(generator_vs.root(), latents, p);
         let discriminator = Discriminator::new(discriminator_vs.root(), labelled.len() as i64, p);
         let encoder = Encoder::new(encoder_vs.root(), latents, p);
-        let opt = |vs: &nn::VarStore| Adam::new(vs, config.lr, config.beta1, config.beta2);
+        let opt = |vs: &nn::VarStore, lr| Adam::new(vs, lr, config.beta1, config.beta2);
         let labelled_idx: Vec<i64> = labelled.iter().map(|&i| i as i64).collect();
         Self {
             latents,
             labelled: Tensor::from_slice(&labelled_idx).to_device(device),
-            generator_opt: opt(&generator_vs),
-            discriminator_opt: opt(&discriminator_vs),
-            encoder_opt: opt(&encoder_vs),
+            generator_opt: opt(&generator_vs, config.lr),
+            discriminator_opt: opt(&discriminator_vs, config.discriminator_lr),
+            encoder_opt: opt(&encoder_vs, config.lr),
             generator_vs,
             discriminator_vs,
             encoder_vs,
@@ -573,6 +578,13 @@ impl RankPairing {
 
     pub fn config(&self) -> &RankPairingConfig {
         &self.config
+    }
+
+    /// Every network's learning rate as the configured one times `scale` (a schedule's factor).
+    pub fn scale_learning_rates(&mut self, scale: f64) {
+        self.generator_opt.lr = self.config.lr * scale;
+        self.encoder_opt.lr = self.config.lr * scale;
+        self.discriminator_opt.lr = self.config.discriminator_lr * scale;
     }
 }
 
@@ -905,5 +917,42 @@ mod tests {
                 "every {net} variable changes"
             );
         }
+    }
+
+    #[test]
+    fn the_discriminator_learns_at_its_own_rate() {
+        let mut model = RankPairing::new(
+            2,
+            &[0, 1],
+            RankPairingConfig {
+                batch: 4,
+                discriminator_lr: 0.0,
+                ..Default::default()
+            },
+            Device::Cpu,
+        );
+        let weights = |vs: &nn::VarStore| {
+            Tensor::cat(
+                &vs.trainable_variables()
+                    .iter()
+                    .map(|t| t.flatten(0, -1))
+                    .collect::<Vec<_>>(),
+                0,
+            )
+        };
+        let nets = |m: &RankPairing| {
+            [
+                weights(&m.discriminator_vs),
+                weights(&m.generator_vs),
+                weights(&m.encoder_vs),
+            ]
+        };
+        let before = nets(&model);
+        let x = Tensor::rand([4, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let y = Tensor::from_slice(&[1f32, 0., 0., 1., 1., 1., 0., 0.]).view([4, 2]);
+        model.train_step(&x, &x.flip([0]), &y);
+        let after = nets(&model);
+        assert!(before[0].equal(&after[0]), "a zero rate leaves D as it was");
+        assert!(!before[1].equal(&after[1]) && !before[2].equal(&after[2]));
     }
 }

@@ -57,6 +57,7 @@ fn config(iters: u64) -> DisentangleConfig {
             batch: 4,
             ..Default::default()
         },
+        lr_drop: None,
     }
 }
 
@@ -88,6 +89,7 @@ fn training_runs() {
     training_writes_every_output_and_resumes_exactly();
     a_run_that_goes_nan_stops_and_keeps_the_last_good_checkpoint();
     resuming_without_a_checkpoint_is_a_clear_error();
+    a_learning_rate_drop_applies_from_its_iteration();
 }
 
 fn training_writes_every_output_and_resumes_exactly() {
@@ -224,5 +226,40 @@ fn resuming_without_a_checkpoint_is_a_clear_error() {
     assert!(
         err.starts_with("cannot resume") && err.contains("state.json"),
         "{err}"
+    );
+}
+
+fn a_learning_rate_drop_applies_from_its_iteration() {
+    let d = data();
+    // The encoder's weights, without the spectral norms' power-iteration vectors (which move in every
+    // training forward whatever the learning rate).
+    let weights = |dir: &Path| {
+        let (_, vs, _) = disentangle::load_encoder(dir).unwrap();
+        let mut named: Vec<_> = vs
+            .variables()
+            .into_iter()
+            .filter(|(name, _)| !name.contains("sn_"))
+            .collect();
+        named.sort_by(|a, b| a.0.cmp(&b.0));
+        named.into_iter().map(|(_, t)| t).collect::<Vec<_>>()
+    };
+    let same = |a: &[tch::Tensor], b: &[tch::Tensor]| a.iter().zip(b).all(|(x, y)| x.equal(y));
+    let two = tempfile::tempdir().unwrap();
+    run(&d, &config(2), two.path(), false).unwrap();
+    let frozen = tempfile::tempdir().unwrap();
+    let drop = |after| DisentangleConfig {
+        lr_drop: Some(disentangle::LearningRateDrop { after, factor: 0.0 }),
+        ..config(4)
+    };
+    run(&d, &drop(2), frozen.path(), false).unwrap();
+    assert!(
+        same(&weights(two.path()), &weights(frozen.path())),
+        "a zero rate after iteration 2 keeps the weights of iteration 2"
+    );
+    let later = tempfile::tempdir().unwrap();
+    run(&d, &drop(3), later.path(), false).unwrap();
+    assert!(
+        !same(&weights(two.path()), &weights(later.path())),
+        "iteration 3 still learns when the drop comes after it"
     );
 }

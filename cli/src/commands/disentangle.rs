@@ -7,7 +7,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use wsc_models::compute::Precision;
 use wsc_models::disentangle::{
-    self, DisentangleConfig, EvalRecord, Event, ImagesWithFactors, RankLabels,
+    self, DisentangleConfig, EvalRecord, Event, ImagesWithFactors, LearningRateDrop, RankLabels,
 };
 use wsc_models::rank_pairing::RankPairingConfig;
 
@@ -44,9 +44,33 @@ pub struct Args {
     /// effect on the Pearson numbers in results/representation.md. The saved encoder is fp32 either way.
     #[arg(long)]
     bf16: bool,
+    /// Adam learning rate of the generator and the encoder (the reference's `gen_lr` and `enc_lr`).
+    /// A resumed run takes the rates given now, so a run can continue with others.
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Adam learning rate of the discriminator (the reference's `dis_lr`).
+    #[arg(long, default_value_t = 1e-3)]
+    dis_lr: f64,
+    /// After this many iterations, multiply every learning rate by --lr-drop-factor [default: the
+    /// reference's constant rates]. See results/representation.md for what it does on Push.
+    #[arg(long)]
+    lr_drop_after: Option<u64>,
+    /// The factor of --lr-drop-after.
+    #[arg(long, default_value_t = 0.1, requires = "lr_drop_after")]
+    lr_drop_factor: f64,
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    for (flag, rate) in [
+        ("--lr", args.lr),
+        ("--dis-lr", args.dis_lr),
+        ("--lr-drop-factor", args.lr_drop_factor),
+    ] {
+        anyhow::ensure!(
+            rate.is_finite() && rate > 0.0,
+            "{flag} must be a positive number, got {rate}"
+        );
+    }
     let load = |name: &str| {
         let path = args.data.join(name);
         wsc_envs::dataset::load(&path).with_context(|| format!("reading {}", path.display()))
@@ -73,8 +97,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             } else {
                 Precision::F32
             },
+            lr: args.lr,
+            discriminator_lr: args.dis_lr,
             ..RankPairingConfig::default()
         },
+        lr_drop: args.lr_drop_after.map(|after| LearningRateDrop {
+            after,
+            factor: args.lr_drop_factor,
+        }),
     };
     let bar = ProgressBar::new(args.iters).with_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} it ({per_sec}, eta {eta}) {msg}")
@@ -88,6 +118,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         iters = args.iters,
         threads,
         precision = ?config.model.precision,
+        lr = config.model.lr,
+        dis_lr = config.model.discriminator_lr,
+        lr_drop = ?config.lr_drop,
         "training the rank-pairing model"
     );
     let mut records: Vec<EvalRecord> = if args.resume {
