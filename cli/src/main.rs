@@ -63,7 +63,7 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("wsc: error: {err:#}");
+            eprintln!("wsc: error: {}", wsc_node::error_chain(&err));
             ExitCode::FAILURE
         }
     }

@@ -469,17 +469,25 @@ print("ok", len(names))
     );
 }
 
+/// `wsc disentangle` with DIR as its data and DIR/m as its output.
+fn disentangle_in(dir: &Path, extra: &[&str]) -> Output {
+    let (data, out) = (dir.to_str().unwrap(), dir.join("m"));
+    let mut args = vec![
+        "disentangle",
+        "--data",
+        data,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    wsc(&args)
+}
+
 #[test]
 fn disentangle_names_a_damaged_dataset() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("train.npz"), b"not an archive").unwrap();
-    let o = wsc(&[
-        "disentangle",
-        "--data",
-        dir.path().to_str().unwrap(),
-        "--out",
-        dir.path().join("m").to_str().unwrap(),
-    ]);
+    let o = disentangle_in(dir.path(), &[]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("train.npz"), "{}", stderr(&o));
 }
@@ -489,14 +497,7 @@ fn disentangle_refuses_a_learning_rate_that_is_not_positive() {
     let dir = tempfile::tempdir().unwrap();
     // `--lr=-1e-3`: joined, so clap takes the negative number as the value.
     for (flag, value) in [("--dis-lr", "--dis-lr=0"), ("--lr", "--lr=-1e-3")] {
-        let o = wsc(&[
-            "disentangle",
-            "--data",
-            dir.path().to_str().unwrap(),
-            "--out",
-            dir.path().join("m").to_str().unwrap(),
-            value,
-        ]);
+        let o = disentangle_in(dir.path(), &[value]);
         assert!(!o.status.success());
         assert!(stderr(&o).contains(flag), "{}", stderr(&o));
     }

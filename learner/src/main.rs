@@ -253,7 +253,7 @@ fn serve(
                 }
                 if sac.updates().is_multiple_of(config.publish_every) {
                     if let Err(e) = publish(sac, state) {
-                        tracing::warn!("{e:#}");
+                        tracing::warn!("{}", wsc_node::error_chain(&e));
                     }
                     prefetcher
                         .version

@@ -157,25 +157,24 @@ pub struct DisentangleConfig {
     pub factor_names: Vec<String>,
     pub interest: Vec<usize>,
     pub model: RankPairingConfig,
-    /// A step down of every learning rate part way through; `None` keeps the reference's constant
+    /// Steps down of every learning rate part way through; none keeps the reference's constant
     /// rates.
-    pub lr_drop: Option<LearningRateDrop>,
+    pub lr_drops: LearningRateDrops,
 }
 
-/// After iteration `after` (from `after + 1` on), every learning rate is multiplied by `factor`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LearningRateDrop {
-    pub after: u64,
+/// After each iteration in `after` (from the one after it on), every learning rate is multiplied by
+/// `factor` once more.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LearningRateDrops {
+    pub after: Vec<u64>,
     pub factor: f64,
 }
 
-impl DisentangleConfig {
+impl LearningRateDrops {
     /// The factor on the configured learning rates at `iteration`.
-    pub fn lr_scale(&self, iteration: u64) -> f64 {
-        match self.lr_drop {
-            Some(drop) if iteration > drop.after => drop.factor,
-            _ => 1.0,
-        }
+    pub fn scale(&self, iteration: u64) -> f64 {
+        let passed = self.after.iter().filter(|&&a| iteration > a).count();
+        self.factor.powi(passed as i32)
     }
 }
 
@@ -354,13 +353,13 @@ pub fn train(
         generator: f64::NAN,
     };
     let mut window_start = (Instant::now(), start);
-    let mut record = None;
+    let mut evaluation = None;
     for iteration in start + 1..=config.iters {
         // Torch's generator is reseeded per iteration, so a resumed run draws the same z as an
         // uninterrupted one.
         tch::manual_seed((config.seed.wrapping_mul(1_000_003) ^ iteration) as i64);
         let (x1, x2, y) = pairs.draw(&mut sampler, batch);
-        model.scale_learning_rates(config.lr_scale(iteration));
+        model.scale_learning_rates(config.lr_drops.scale(iteration));
         let losses = model.train_step(&x1, &x2, &y);
         if !losses.all_finite() {
             let what = if [losses.discriminator, losses.encoder, losses.generator]
@@ -385,7 +384,7 @@ pub fn train(
         if iteration % config.eval_every == 0 || iteration == config.iters {
             let (t0, i0) = window_start;
             let speed = (iteration - i0) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
-            let r = evaluate(
+            let e = evaluate(
                 &model.encoder,
                 (&train_images, train.factors),
                 (&eval_images, eval.factors),
@@ -394,18 +393,22 @@ pub fn train(
                 losses,
                 speed,
             );
-            writeln!(jsonl, "{}", serde_json::to_string(&r).unwrap_or_default())
-                .map_err(io(&jsonl_path))?;
-            if let Some(score) = r.mean_pair_agreement() {
+            writeln!(
+                jsonl,
+                "{}",
+                serde_json::to_string(&e.record).unwrap_or_default()
+            )
+            .map_err(io(&jsonl_path))?;
+            if let Some(score) = e.record.mean_pair_agreement() {
                 if best_agreement.is_none_or(|best| score > best) {
                     write_model_into(&best_dir, |dir| {
-                        write_outputs(config, &model, &train_images, &r, dir, iteration)
+                        write_outputs(config, &model, &e, dir, iteration)
                     })?;
                     best_agreement = Some(score);
                 }
             }
-            on_event(Event::Evaluated(r.clone()));
-            record = Some(r);
+            on_event(Event::Evaluated(e.record.clone()));
+            evaluation = Some(e);
             window_start = (Instant::now(), iteration);
         }
         if iteration % config.checkpoint_every == 0 || iteration == config.iters {
@@ -429,8 +432,8 @@ pub fn train(
             on_event(Event::Checkpoint { iteration });
         }
     }
-    let record = match record {
-        Some(r) => r,
+    let evaluation = match evaluation {
+        Some(e) => e,
         // Resumed at or past the requested budget: evaluate what the checkpoint holds.
         None => evaluate(
             &model.encoder,
@@ -442,15 +445,9 @@ pub fn train(
             0.0,
         ),
     };
-    write_outputs(
-        config,
-        &model,
-        &train_images,
-        &record,
-        out,
-        start.max(config.iters),
-    )?;
-    Ok(record)
+    // The last evaluation is of the final weights: the loop evaluates at `config.iters`.
+    write_outputs(config, &model, &evaluation, out, start.max(config.iters))?;
+    Ok(evaluation.record)
 }
 
 fn check_inputs(
@@ -487,7 +484,15 @@ fn check_inputs(
     Ok(())
 }
 
-/// Pearson numbers on both sets and the pair agreement on the training set's labelled pairs.
+/// An evaluation of the encoder as it is at one iteration.
+struct Evaluation {
+    record: EvalRecord,
+    /// Per latent dimension, the least and greatest encoder mean over the training images.
+    train_range: Vec<(f32, f32)>,
+}
+
+/// Pearson numbers on both sets, the pair agreement on the training set's labelled pairs and the
+/// training images' latent range.
 fn evaluate(
     encoder: &Encoder,
     (train_images, train_factors): (&Tensor, &[f32]),
@@ -496,7 +501,7 @@ fn evaluate(
     iteration: u64,
     losses: Losses,
     speed: f64,
-) -> EvalRecord {
+) -> Evaluation {
     let k = labels.labelled.len();
     let latent_means = |images: &Tensor| {
         let means = encode_means(encoder, images)
@@ -511,7 +516,13 @@ fn evaluate(
             .collect()
     };
     let train_means = latent_means(train_images);
-    EvalRecord {
+    let mut train_range = vec![(f32::INFINITY, f32::NEG_INFINITY); k];
+    for row in train_means.chunks_exact(k) {
+        for ((lo, hi), &m) in train_range.iter_mut().zip(row) {
+            (*lo, *hi) = (lo.min(m), hi.max(m));
+        }
+    }
+    let record = EvalRecord {
         iteration,
         discriminator_loss: losses.discriminator,
         encoder_loss: losses.encoder,
@@ -526,6 +537,10 @@ fn evaluate(
             labels.labels,
             labels.labelled,
         ),
+    };
+    Evaluation {
+        record,
+        train_range,
     }
 }
 
@@ -542,8 +557,7 @@ fn write_json(path: &Path, value: &impl Serialize) -> Result<(), DisentangleErro
 fn write_outputs(
     config: &DisentangleConfig,
     model: &RankPairing,
-    train_images: &Tensor,
-    record: &EvalRecord,
+    evaluation: &Evaluation,
     out: &Path,
     iterations: u64,
 ) -> Result<(), DisentangleError> {
@@ -553,15 +567,15 @@ fn write_outputs(
         .save(&encoder_path)
         .map_err(torch(&encoder_path))?;
     let k = config.factor_names.len();
-    let means = encode_means(&model.encoder, train_images);
-    let lo = Vec::<f32>::try_from(&means.amin(0, false)).unwrap_or_default();
-    let hi = Vec::<f32>::try_from(&means.amax(0, false)).unwrap_or_default();
-    let ranges: Vec<LatentRange> = (0..k)
-        .map(|i| LatentRange {
+    let ranges: Vec<LatentRange> = evaluation
+        .train_range
+        .iter()
+        .enumerate()
+        .map(|(i, &(min, max))| LatentRange {
             index: i,
             factor: config.factor_names[i].clone(),
-            min: lo[i],
-            max: hi[i],
+            min,
+            max,
             interest: config.interest.contains(&i),
         })
         .collect();
@@ -571,7 +585,7 @@ fn write_outputs(
     )?;
     write_json(
         &out.join("metrics.json"),
-        &SavedMetrics::new(&config.factor_names, record),
+        &SavedMetrics::new(&config.factor_names, &evaluation.record),
     )?;
     let info = ModelInfo {
         kind: "rank_pairing".into(),
@@ -719,4 +733,25 @@ fn load_info(dir: &Path) -> Result<ModelInfo, DisentangleError> {
         )));
     }
     Ok(info)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_drop_multiplies_the_rates_again_after_its_iteration() {
+        let drops = LearningRateDrops {
+            after: vec![8000, 30000],
+            factor: 0.1,
+        };
+        let scales: Vec<f64> = [1, 8000, 8001, 30000, 30001, 100_000]
+            .map(|i| drops.scale(i))
+            .to_vec();
+        let expected = [1.0, 1.0, 0.1, 0.1, 0.01, 0.01];
+        for (got, want) in scales.iter().zip(expected) {
+            assert!((got - want).abs() < 1e-12, "{scales:?}");
+        }
+        assert_eq!(LearningRateDrops::default().scale(5), 1.0, "no drops");
+    }
 }

@@ -57,7 +57,7 @@ fn config(iters: u64) -> DisentangleConfig {
             batch: 4,
             ..Default::default()
         },
-        lr_drop: None,
+        lr_drops: Default::default(),
     }
 }
 
@@ -248,7 +248,10 @@ fn a_learning_rate_drop_applies_from_its_iteration() {
     run(&d, &config(2), two.path(), false).unwrap();
     let frozen = tempfile::tempdir().unwrap();
     let drop = |after| DisentangleConfig {
-        lr_drop: Some(disentangle::LearningRateDrop { after, factor: 0.0 }),
+        lr_drops: disentangle::LearningRateDrops {
+            after: vec![after],
+            factor: 0.0,
+        },
         ..config(4)
     };
     run(&d, &drop(2), frozen.path(), false).unwrap();

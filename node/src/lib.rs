@@ -34,11 +34,27 @@ pub fn exit_code(binary: &str, result: anyhow::Result<()>) -> std::process::Exit
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("{binary}: {e:#}");
+            let text = error_chain(&e);
+            tracing::error!("{text}");
+            eprintln!("{binary}: {text}");
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// An error and its causes joined by ": ", as `{:#}` prints them, but saying each cause once: many
+/// library errors quote their source in their own message (`"{path}: {source}"`), and `{:#}` would then
+/// repeat it.
+pub fn error_chain(error: &anyhow::Error) -> String {
+    let mut text = error.to_string();
+    for cause in error.chain().skip(1) {
+        let cause = cause.to_string();
+        if !text.ends_with(&cause) {
+            text.push_str(": ");
+            text.push_str(&cause);
+        }
+    }
+    text
 }
 
 /// Seconds since the Unix epoch.
@@ -47,4 +63,32 @@ pub fn unix_time() -> f64 {
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs_f64())
         .unwrap_or(0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("{path}: {source}")]
+    struct Quoting {
+        path: String,
+        source: std::io::Error,
+    }
+
+    #[test]
+    fn error_chain_says_a_quoted_cause_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let e = anyhow::Error::new(Quoting {
+            path: "data/train.npz".into(),
+            source: io,
+        })
+        .context("reading data/train.npz");
+        assert_eq!(
+            error_chain(&e),
+            "reading data/train.npz: data/train.npz: no such file"
+        );
+        let plain = anyhow::anyhow!("inner").context("middle").context("outer");
+        assert_eq!(error_chain(&plain), "outer: middle: inner");
+    }
 }

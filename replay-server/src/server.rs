@@ -455,7 +455,10 @@ pub fn serve(
             }
             if last_checkpoint.elapsed() >= every {
                 if let Err(e) = write_checkpoint(&replay, &options.state_dir) {
-                    tracing::error!("periodic checkpoint failed (will retry): {e:#}");
+                    tracing::error!(
+                        "periodic checkpoint failed (will retry): {}",
+                        wsc_node::error_chain(&e)
+                    );
                 }
                 last_checkpoint = Instant::now();
             }

@@ -7,7 +7,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use wsc_models::compute::Precision;
 use wsc_models::disentangle::{
-    self, DisentangleConfig, EvalRecord, Event, ImagesWithFactors, LearningRateDrop, RankLabels,
+    self, DisentangleConfig, EvalRecord, Event, ImagesWithFactors, LearningRateDrops, RankLabels,
 };
 use wsc_models::rank_pairing::RankPairingConfig;
 
@@ -51,11 +51,12 @@ pub struct Args {
     /// Adam learning rate of the discriminator (the reference's `dis_lr`).
     #[arg(long, default_value_t = 1e-3)]
     dis_lr: f64,
-    /// After this many iterations, multiply every learning rate by --lr-drop-factor [default: the
-    /// reference's constant rates]. See results/representation.md for what it does on Push.
-    #[arg(long)]
-    lr_drop_after: Option<u64>,
-    /// The factor of --lr-drop-after.
+    /// After each of these iterations (comma-separated), multiply every learning rate by
+    /// --lr-drop-factor once more [default: the reference's constant rates]. results/representation.md
+    /// has what 8000,30000 does on Push n=1.
+    #[arg(long, value_delimiter = ',')]
+    lr_drop_after: Vec<u64>,
+    /// The factor of each --lr-drop-after.
     #[arg(long, default_value_t = 0.1, requires = "lr_drop_after")]
     lr_drop_factor: f64,
 }
@@ -101,10 +102,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             discriminator_lr: args.dis_lr,
             ..RankPairingConfig::default()
         },
-        lr_drop: args.lr_drop_after.map(|after| LearningRateDrop {
-            after,
+        lr_drops: LearningRateDrops {
+            after: args.lr_drop_after.clone(),
             factor: args.lr_drop_factor,
-        }),
+        },
     };
     let bar = ProgressBar::new(args.iters).with_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} it ({per_sec}, eta {eta}) {msg}")
@@ -120,7 +121,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         precision = ?config.model.precision,
         lr = config.model.lr,
         dis_lr = config.model.discriminator_lr,
-        lr_drop = ?config.lr_drop,
+        lr_drops_after = ?config.lr_drops.after,
         "training the rank-pairing model"
     );
     let mut records: Vec<EvalRecord> = if args.resume {
