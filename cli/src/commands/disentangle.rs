@@ -53,7 +53,7 @@ pub struct Args {
     dis_lr: f64,
     /// After each of these iterations (comma-separated), multiply every learning rate by
     /// --lr-drop-factor once more [default: the reference's constant rates]. results/representation.md
-    /// has what 8000,30000 does on Push n=1.
+    /// has what drops after 8000 and 30000 do on Push n=1.
     #[arg(long, value_delimiter = ',')]
     lr_drop_after: Vec<u64>,
     /// The factor of each --lr-drop-after.
