@@ -94,13 +94,7 @@ fn main() -> anyhow::Result<()> {
             line += &format!(" {logit:+.2} {loss:.3} {ranks} |");
         }
         tch::manual_seed(1);
-        let z1 = Tensor::randn([BATCH, model.latents], (Kind::Float, Device::Cpu));
-        let z2 = Tensor::randn([BATCH, model.latents], (Kind::Float, Device::Cpu));
-        let index = Tensor::from_slice(&labelled.iter().map(|&i| i as i64).collect::<Vec<_>>());
-        let y = z1
-            .index_select(1, &index)
-            .lt_tensor(&z2.index_select(1, &index))
-            .to_kind(Kind::Float);
+        let (z1, z2, y) = model.fake_pairs(BATCH);
         let (f1, f2) = tch::no_grad(|| {
             (
                 model.generator.forward(&z1, true),

@@ -482,7 +482,9 @@ impl RankPairing {
         }
     }
 
-    fn fake_pairs(&self, n: i64) -> (Tensor, Tensor, Tensor) {
+    /// `n` pairs of codes z1, z2 from the prior and their rank labels 1[z1 < z2] on the labelled
+    /// factors, drawn with torch's generator.
+    pub fn fake_pairs(&self, n: i64) -> (Tensor, Tensor, Tensor) {
         let device = self.encoder_vs.device();
         let z1 = Tensor::randn([n, self.latents], (Kind::Float, device));
         let z2 = Tensor::randn([n, self.latents], (Kind::Float, device));
