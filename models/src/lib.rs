@@ -2,8 +2,6 @@
 //!
 //! * [`rank_pairing`]: the Shu et al. rank-pairing GAN and its encoder, which learn the disentangled
 //!   representation e(s) from weak pairwise labels.
-//! * [`augment`]: the same random shift for both images of a pair, against a discriminator that
-//!   memorises a small dataset.
 //! * [`spectral_norm`]: spectral normalisation with a persistent power iteration (libtorch has none).
 //! * [`disentangle`]: the `wsc disentangle` training run: evaluation, checkpoints, outputs.
 //! * [`compute`]: channels-last layouts and bf16 arithmetic for the heavy operations.
@@ -24,7 +22,6 @@
 //! ```
 
 pub mod adam;
-pub mod augment;
 pub mod compute;
 pub mod conv_leaky;
 pub mod disentangle;

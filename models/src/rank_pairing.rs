@@ -8,7 +8,6 @@
 use tch::{nn, Device, Kind, Reduction, Tensor};
 
 use crate::adam::Adam;
-use crate::augment::shift_pairs;
 use crate::compute::{channels_last, Precision};
 use crate::init::glorot_uniform;
 use crate::spectral_norm::{SnConv, SnLinear};
@@ -392,9 +391,6 @@ pub struct RankPairingConfig {
     /// Adam learning rate of the discriminator (the reference's `dis_lr`: 1e-3 in every simulation
     /// config but PickupLightsColors, which uses 1e-4).
     pub discriminator_lr: f64,
-    /// Largest shift, in pixels, of the discriminator's input pairs ([`crate::augment::shift_pairs`]),
-    /// real and generated; 0 (the reference) shows it the images as they are.
-    pub augment_shift: i64,
     pub beta1: f64,
     pub beta2: f64,
 }
@@ -406,7 +402,6 @@ impl Default for RankPairingConfig {
             precision: Precision::F32,
             lr: 1e-3,
             discriminator_lr: 1e-3,
-            augment_shift: 0,
             beta1: 0.5,
             beta2: 0.999,
         }
@@ -519,14 +514,12 @@ impl RankPairing {
         // power iteration per step, and one batch through oneDNN's kernels instead of two). The pairs
         // are joined in the networks' precision, which the discriminator casts them to anyway.
         let p = self.config.precision;
-        let (pairs1, pairs2) = shift_pairs(
+        let logits = self.discriminator.logit(
             &Tensor::cat(&[p.cast(x1), p.cast(&fake1)], 0),
             &Tensor::cat(&[p.cast(x2), p.cast(&fake2)], 0),
-            self.config.augment_shift,
+            &Tensor::cat(&[y, &y_fake], 0),
+            true,
         );
-        let logits =
-            self.discriminator
-                .logit(&pairs1, &pairs2, &Tensor::cat(&[y, &y_fake], 0), true);
         let targets = Tensor::cat(
             &[
                 Tensor::ones([n], (Kind::Float, device)),
@@ -552,7 +545,6 @@ impl RankPairing {
         let g1 = self.generator.forward(&z1, true);
         let g2 = self.generator.forward(&z2, true);
         set_trainable(&self.discriminator_vs, false);
-        let (g1, g2) = shift_pairs(&g1, &g2, self.config.augment_shift);
         let logit = self.discriminator.logit(&g1, &g2, &y_fake, true);
         let g_loss = logit.binary_cross_entropy_with_logits::<Tensor>(
             &Tensor::ones([n], (Kind::Float, device)),
@@ -964,45 +956,5 @@ mod tests {
         let after = nets(&model);
         assert!(before[0].equal(&after[0]), "a zero rate leaves D as it was");
         assert!(!before[1].equal(&after[1]) && !before[2].equal(&after[2]));
-    }
-
-    #[test]
-    fn shifted_pairs_change_the_discriminator_step_repeatably() {
-        let discriminator_after_one_step = |augment_shift| {
-            tch::manual_seed(0);
-            let mut model = RankPairing::new(
-                2,
-                &[0, 1],
-                RankPairingConfig {
-                    batch: 4,
-                    augment_shift,
-                    ..Default::default()
-                },
-                Device::Cpu,
-            );
-            let x = Tensor::rand([4, 3, 48, 48], (Kind::Float, Device::Cpu));
-            let y = Tensor::from_slice(&[1f32, 0., 0., 1., 1., 1., 0., 0.]).view([4, 2]);
-            assert!(model.train_step(&x, &x.flip([0]), &y).all_finite());
-            Tensor::cat(
-                &model
-                    .discriminator_vs
-                    .trainable_variables()
-                    .iter()
-                    .map(|t| t.flatten(0, -1))
-                    .collect::<Vec<_>>(),
-                0,
-            )
-        };
-        let plain = discriminator_after_one_step(0);
-        let shifted = discriminator_after_one_step(4);
-        assert!(plain.equal(&discriminator_after_one_step(0)));
-        assert!(
-            shifted.equal(&discriminator_after_one_step(4)),
-            "same seed, same shifts"
-        );
-        assert!(
-            !shifted.equal(&plain),
-            "the shift reaches the discriminator"
-        );
     }
 }

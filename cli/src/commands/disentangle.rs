@@ -59,12 +59,6 @@ pub struct Args {
     /// The factor of each --lr-drop-after.
     #[arg(long, default_value_t = 0.1, requires = "lr_drop_after")]
     lr_drop_factor: f64,
-    /// Shift both images of each pair the discriminator sees, real and generated, by the same random
-    /// offset of up to this many pixels per axis (the rank labels stay true). 0, the reference, shows
-    /// them as they are. Against a discriminator that memorises a small label set: results/representation.md
-    /// has what 4 does on PushLights n=3 with 1,024 pairs.
-    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(i64).range(0..=24))]
-    augment_shift: i64,
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -106,7 +100,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             },
             lr: args.lr,
             discriminator_lr: args.dis_lr,
-            augment_shift: args.augment_shift,
             ..RankPairingConfig::default()
         },
         lr_drops: LearningRateDrops {
@@ -129,7 +122,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         lr = config.model.lr,
         dis_lr = config.model.discriminator_lr,
         lr_drops_after = ?config.lr_drops.after,
-        augment_shift = config.model.augment_shift,
         "training the rank-pairing model"
     );
     let mut records: Vec<EvalRecord> = if args.resume {
