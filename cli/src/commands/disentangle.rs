@@ -48,7 +48,9 @@ pub struct Args {
     /// A resumed run takes the rates given now, so a run can continue with others.
     #[arg(long, default_value_t = 1e-3)]
     lr: f64,
-    /// Adam learning rate of the discriminator (the reference's `dis_lr`).
+    /// Adam learning rate of the discriminator (the reference's `dis_lr`). With about a thousand labelled
+    /// pairs, 1e-4 makes it memorise them less and the encoder learns the hand better
+    /// (results/representation.md, PushLights n=3); with tens of thousands keep 1e-3.
     #[arg(long, default_value_t = 1e-3)]
     dis_lr: f64,
     /// After each of these iterations (comma-separated), multiply every learning rate by
