@@ -40,5 +40,6 @@ fn main() {
         .file("csrc/conv_leaky.cpp")
         .file("csrc/spectral_norm.cpp")
         .file("csrc/adam.cpp")
+        .file("csrc/cpu_support.cpp")
         .compile("wsc_csrc");
 }

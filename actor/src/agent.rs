@@ -34,6 +34,8 @@ pub enum AgentError {
     Mismatch(String),
     #[error("policy weights: {0}")]
     Weights(#[from] weights::WeightsError),
+    #[error(transparent)]
+    Precision(#[from] wsc_models::cpu::PrecisionError),
 }
 
 /// How a frame becomes an achieved goal.
@@ -133,6 +135,7 @@ impl Agent {
             (latent_dim + goal_dim) as i64,
             task.action_dim() as i64,
             sac,
+            sac.resolve_precision()?,
         );
         Ok(Self {
             method,

@@ -11,6 +11,36 @@ fn wsc(args: &[&str]) -> Output {
         .expect("wsc runs")
 }
 
+/// `wsc` on a CPU without oneDNN bf16 kernels, whatever this one has: oneDNN capped at AVX2 refuses
+/// bf16 convolutions exactly as an AVX2-only CPU does (the same libtorch check and message).
+fn wsc_on_avx2(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_wsc"))
+        .args(args)
+        .env("ONEDNN_MAX_CPU_ISA", "AVX2")
+        .output()
+        .expect("wsc runs")
+}
+
+/// What `--precision auto` resolves to here, as metrics.jsonl spells it.
+fn auto_precision() -> &'static str {
+    match wsc_models::cpu::Bf16Support::of_this_cpu() {
+        wsc_models::cpu::Bf16Support::Native => "bf16",
+        _ => "f32",
+    }
+}
+
+/// The `precision` of every line of a metrics.jsonl.
+fn recorded_precisions(metrics: &Path) -> Vec<String> {
+    std::fs::read_to_string(metrics)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["precision"].as_str().unwrap_or("absent").to_owned()
+        })
+        .collect()
+}
+
 /// `wsc dataset` into `out`, asserting success.
 fn dataset(env: &str, images: &str, pairs: &str, out: &Path) {
     let o = wsc(&[
@@ -435,8 +465,16 @@ print("ok", len(names))
     );
     assert!(report.contains("ok 4"), "{report}");
 
-    // Resuming to a larger budget continues from the checkpoint (here in bf16, which the fp32
-    // master weights allow).
+    // Resuming to a larger budget continues from the checkpoint, here in bf16 where the CPU can run
+    // it (the fp32 master weights allow a change of arithmetic) and in fp32 elsewhere.
+    let bf16 = wsc_models::cpu::bf16_convolutions_or_skip(
+        "cli::disentangle_then_encode_reproduces_the_recorded_correlations, its bf16 resume",
+    );
+    let (flag, logged, recorded) = if bf16 {
+        ("--bf16", "precision=Bf16", "bf16")
+    } else {
+        ("--precision=f32", "precision=F32", "f32")
+    };
     let o = wsc(&[
         "disentangle",
         "--data",
@@ -450,10 +488,15 @@ print("ok", len(names))
         "--threads",
         "1",
         "--resume",
-        "--bf16",
+        flag,
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("precision=Bf16"), "{}", stderr(&o));
+    assert!(stderr(&o).contains(logged), "{}", stderr(&o));
+    // Each line says what arithmetic produced it: auto's choice for this CPU, then the resume's.
+    assert_eq!(
+        recorded_precisions(&model.join("metrics.jsonl")),
+        [auto_precision(), auto_precision(), recorded]
+    );
     let lines = std::fs::read_to_string(model.join("metrics.jsonl")).unwrap();
     assert_eq!(lines.lines().count(), 3, "{lines}");
     // The closing line reports what best/ holds, over both sessions of the run.
@@ -481,6 +524,77 @@ fn disentangle_in(dir: &Path, extra: &[&str]) -> Output {
     ];
     args.extend_from_slice(extra);
     wsc(&args)
+}
+
+#[test]
+fn bf16_without_onednn_kernels_is_one_clear_line_and_auto_falls_back_to_fp32() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset("push1", "20", "50", dir.path());
+    let common = ["--iters", "2", "--eval-every", "2", "--threads", "1"];
+    let out = dir.path().join("m");
+    for flag in ["--bf16", "--precision=bf16"] {
+        let mut args = vec![
+            "disentangle",
+            "--data",
+            dir.path().to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            flag,
+        ];
+        args.extend_from_slice(&common);
+        let o = wsc_on_avx2(&args);
+        let text = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{text}");
+        let errors: Vec<&str> = text.lines().filter(|l| l.contains("error")).collect();
+        assert_eq!(errors.len(), 1, "{text}");
+        let named = flag.replace('=', " ");
+        assert!(errors[0].contains(&format!("drop {named}")), "{text}");
+        assert!(errors[0].contains("AVX-512"), "{text}");
+        assert!(
+            !text.contains("panicked") && !text.contains("frame #"),
+            "{text}"
+        );
+        assert!(!out.exists(), "nothing is written before the check");
+    }
+    let mut args = vec![
+        "disentangle",
+        "--data",
+        dir.path().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(&common);
+    let o = wsc_on_avx2(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("chosen=F32"), "{}", stderr(&o));
+    assert_eq!(recorded_precisions(&out.join("metrics.jsonl")), ["f32"]);
+}
+
+#[test]
+fn explicit_bf16_products_without_native_bf16_warn_that_they_are_emulated() {
+    let o = wsc_on_avx2(&[
+        "bench",
+        "sac",
+        "--bf16",
+        "--batch",
+        "8",
+        "--updates",
+        "1",
+        "--rounds",
+        "1",
+        "--no-baseline",
+        "--threads",
+        "1",
+    ]);
+    let text = stderr(&o);
+    assert!(o.status.success(), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.contains("WARN") && l.contains("emulated")),
+        "{text}"
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.starts_with("CPU: "), "{out}");
 }
 
 #[test]

@@ -7,6 +7,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use wsc_models::compute::Precision;
 use wsc_models::sac::{Sac, SacConfig};
 use wsc_node::method::Method;
 
@@ -27,6 +28,10 @@ pub struct State {
     pub input_dim: i64,
     pub action_dim: i64,
     pub sac: SacConfig,
+    /// What `sac.precision` resolved to on this CPU in the session that wrote the checkpoint. Absent
+    /// in checkpoints written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub precision: Option<Precision>,
 }
 
 pub fn path(out: &Path) -> PathBuf {
@@ -83,7 +88,12 @@ pub fn restore(out: &Path, sac: &mut Sac, expected: &State) -> anyhow::Result<Op
             saved.input_dim, saved.action_dim, expected.input_dim, expected.action_dim
         ));
     }
-    if saved.sac != expected.sac {
+    // The arithmetic may change between sessions (auto resolves per CPU): the weights are fp32.
+    let without_precision = |sac: &SacConfig| SacConfig {
+        precision: Default::default(),
+        ..sac.clone()
+    };
+    if without_precision(&saved.sac) != without_precision(&expected.sac) {
         differences.push(format!("sac {:?} vs {:?}", saved.sac, expected.sac));
     }
     if !differences.is_empty() {

@@ -102,6 +102,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         input_dim,
         action_dim,
         sac: sac_config,
+        precision: Some(sac.precision()),
     };
     match checkpoint::restore(&args.out, &mut sac, &state)? {
         Some(saved) => {
@@ -111,7 +112,12 @@ fn run(args: Args) -> anyhow::Result<()> {
                 "resumed from {}",
                 checkpoint::path(&args.out).display()
             );
-            state = saved;
+            // This session's arithmetic, which may differ from the one that wrote the checkpoint.
+            state = State {
+                sac: state.sac.clone(),
+                precision: state.precision,
+                ..saved
+            };
         }
         None => tracing::info!("no checkpoint in {}: starting fresh", args.out.display()),
     }

@@ -132,6 +132,15 @@ mod tests {
         (run(c, unfused), fused)
     }
 
+    /// fp32 on every CPU, and bf16 where oneDNN has bf16 kernels (elsewhere the skip is announced).
+    fn kinds(test: &str) -> Vec<Kind> {
+        let mut kinds = vec![Kind::Float];
+        if crate::cpu::bf16_convolutions_or_skip(&format!("conv_leaky::{test} in bf16")) {
+            kinds.push(Kind::BFloat16);
+        }
+        kinds
+    }
+
     fn max_relative(a: &Tensor, b: &Tensor) -> f64 {
         (a - b).abs().max().double_value(&[]) / a.abs().max().double_value(&[])
     }
@@ -160,6 +169,11 @@ mod tests {
 
     #[test]
     fn bf16_matches_the_unfused_layer_with_either_weight_gradient() {
+        if !crate::cpu::bf16_convolutions_or_skip(
+            "conv_leaky::bf16_matches_the_unfused_layer_with_either_weight_gradient",
+        ) {
+            return;
+        }
         tch::manual_seed(1);
         // With 40 or 64 images and 32 or more channels the transposes behind the weight gradient by
         // convolution run whole 32 x 32 tiles (with 64 images streamed), and partial ones elsewhere.
@@ -191,60 +205,67 @@ mod tests {
         // and the same convolution backward follows: the input gradients agree bit for bit. Odd sizes
         // leave a tail after the kernel's 32-value steps.
         tch::manual_seed(2);
-        let (expected, fused) =
-            unfused_and_fused(&case(Kind::BFloat16, 3, 5, 7, 10), WeightGradient::Native);
-        assert!(
-            expected[1].equal(&fused[1]),
-            "{}",
-            max_relative(&expected[1], &fused[1])
-        );
+        for kind in kinds("the_input_gradient_is_exact") {
+            let (expected, fused) =
+                unfused_and_fused(&case(kind, 3, 5, 7, 10), WeightGradient::Native);
+            assert!(
+                expected[1].equal(&fused[1]),
+                "{kind:?}: {}",
+                max_relative(&expected[1], &fused[1])
+            );
+        }
     }
 
     #[test]
     fn gradients_flow_only_where_asked() {
         tch::manual_seed(3);
-        let c = case(Kind::BFloat16, 2, 4, 8, 6);
-        let frozen_w = c.w.detach();
-        let frozen_b = c.b.detach();
-        let y = conv_leaky(
-            &c.x,
-            &frozen_w,
-            &frozen_b,
-            0.2,
-            WeightGradient::ByConvolution,
-        );
-        let gx = Tensor::run_backward(&[&(&y * &c.g).sum(Kind::Float)], &[&c.x], false, false);
-        assert_eq!(gx[0].size(), c.x.size());
-        assert!(!frozen_w.requires_grad());
+        for kind in kinds("gradients_flow_only_where_asked") {
+            let c = case(kind, 2, 4, 8, 6);
+            let frozen_w = c.w.detach();
+            let frozen_b = c.b.detach();
+            let y = conv_leaky(
+                &c.x,
+                &frozen_w,
+                &frozen_b,
+                0.2,
+                WeightGradient::ByConvolution,
+            );
+            let gx = Tensor::run_backward(&[&(&y * &c.g).sum(Kind::Float)], &[&c.x], false, false);
+            assert_eq!(gx[0].size(), c.x.size());
+            assert!(!frozen_w.requires_grad());
+        }
     }
 
     #[test]
     fn a_first_layer_gets_weight_and_bias_gradients_without_an_input_gradient() {
         tch::manual_seed(4);
-        let c = case(Kind::BFloat16, 4, 3, 8, 12);
-        let image = c.x.detach();
-        let grads = |y: Tensor| {
-            Tensor::run_backward(
-                &[&(&y * &c.g).sum(Kind::Float)],
-                &[&c.w, &c.b],
-                false,
-                false,
-            )
-        };
-        let expected = grads(
-            image
-                .conv2d(&c.w, Some(&c.b), [2, 2], [1, 1], [1, 1], 1)
-                .leaky_relu_with_slope(0.2),
-        );
-        for how in [WeightGradient::Native, WeightGradient::ByConvolution] {
-            let fused = grads(conv_leaky(&image, &c.w, &c.b, 0.2, how));
-            for (a, b) in expected.iter().zip(&fused) {
-                let (a, b) = (a.to_kind(Kind::Float), b.to_kind(Kind::Float));
-                assert!(
-                    max_relative(&a, &b) < 2e-2,
-                    "{how:?}: {}",
-                    max_relative(&a, &b)
-                );
+        for kind in kinds("a_first_layer_gets_weight_and_bias_gradients_without_an_input_gradient")
+        {
+            let c = case(kind, 4, 3, 8, 12);
+            let image = c.x.detach();
+            let grads = |y: Tensor| {
+                Tensor::run_backward(
+                    &[&(&y * &c.g).sum(Kind::Float)],
+                    &[&c.w, &c.b],
+                    false,
+                    false,
+                )
+            };
+            let expected = grads(
+                image
+                    .conv2d(&c.w, Some(&c.b), [2, 2], [1, 1], [1, 1], 1)
+                    .leaky_relu_with_slope(0.2),
+            );
+            for how in [WeightGradient::Native, WeightGradient::ByConvolution] {
+                let fused = grads(conv_leaky(&image, &c.w, &c.b, 0.2, how));
+                for (a, b) in expected.iter().zip(&fused) {
+                    let (a, b) = (a.to_kind(Kind::Float), b.to_kind(Kind::Float));
+                    assert!(
+                        max_relative(&a, &b) < 2e-2,
+                        "{kind:?} {how:?}: {}",
+                        max_relative(&a, &b)
+                    );
+                }
             }
         }
     }

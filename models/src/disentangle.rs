@@ -28,6 +28,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
+use crate::compute::Precision;
 use crate::metrics::{diagonal_correlations, pair_agreement};
 use crate::rank_pairing::{
     encode_means, images_to_tensor, Encoder, Generator, Losses, RankPairing, RankPairingConfig,
@@ -194,6 +195,10 @@ pub struct EvalRecord {
     /// before it was recorded.
     #[serde(default)]
     pub pair_agreement: Vec<Option<f64>>,
+    /// The arithmetic of the iterations since the last record (`auto` resolves per CPU, and a
+    /// resumed run may differ from its first session). Absent in runs from before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub precision: Option<Precision>,
 }
 
 impl EvalRecord {
@@ -384,7 +389,7 @@ pub fn train(
         if iteration % config.eval_every == 0 || iteration == config.iters {
             let (t0, i0) = window_start;
             let speed = (iteration - i0) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
-            let e = evaluate(
+            let mut e = evaluate(
                 &model.encoder,
                 (&train_images, train.factors),
                 (&eval_images, eval.factors),
@@ -393,6 +398,7 @@ pub fn train(
                 losses,
                 speed,
             );
+            e.record.precision = Some(config.model.precision);
             writeln!(
                 jsonl,
                 "{}",
@@ -537,6 +543,7 @@ fn evaluate(
             labels.labels,
             labels.labelled,
         ),
+        precision: None,
     };
     Evaluation {
         record,
@@ -705,15 +712,11 @@ pub fn load_generator(
 fn load_network<N>(
     dir: &Path,
     weights: &Path,
-    build: impl FnOnce(tch::nn::Path, i64, crate::compute::Precision) -> N,
+    build: impl FnOnce(tch::nn::Path, i64, Precision) -> N,
 ) -> Result<(ModelInfo, tch::nn::VarStore, N), DisentangleError> {
     let info = load_info(dir)?;
     let mut vs = tch::nn::VarStore::new(Device::Cpu);
-    let network = build(
-        vs.root(),
-        info.latents as i64,
-        crate::compute::Precision::F32,
-    );
+    let network = build(vs.root(), info.latents as i64, Precision::F32);
     vs.load(weights).map_err(torch(weights))?;
     Ok((info, vs, network))
 }

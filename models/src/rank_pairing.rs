@@ -762,12 +762,20 @@ mod tests {
                 Device::Cpu,
             )
         };
-        let (exact, mut approx) = (model(Precision::F32), model(Precision::Bf16));
-        // Copied, not seeded alike: tests run in parallel and share torch's generator.
-        approx
-            .discriminator_vs
-            .copy(&exact.discriminator_vs)
-            .unwrap();
+        let exact = model(Precision::F32);
+        let bf16 = crate::cpu::bf16_convolutions_or_skip(
+            "rank_pairing::bf16_gradients_follow_the_fp32_ones (its bf16 half)",
+        );
+        // Copied before either forward pass (whose power iteration moves the stored vectors), not
+        // seeded alike: tests run in parallel and share torch's generator.
+        let approx = bf16.then(|| {
+            let mut approx = model(Precision::Bf16);
+            approx
+                .discriminator_vs
+                .copy(&exact.discriminator_vs)
+                .unwrap();
+            approx
+        });
         let a = Tensor::rand([6, 3, 48, 48], (Kind::Float, Device::Cpu));
         let b = Tensor::rand([6, 3, 48, 48], (Kind::Float, Device::Cpu));
         let y =
@@ -786,15 +794,35 @@ mod tests {
                 .sum(Kind::Float);
             Tensor::run_backward(&[loss], &vars, false, false)
         };
-        for (g32, g16) in grads(&exact).iter().zip(&grads(&approx)) {
-            let cosine = (g32 * g16).sum(Kind::Float) / (g32.norm() * g16.norm());
-            let cosine = cosine.double_value(&[]);
+        // In fp32 on every CPU: every layer gets a gradient.
+        let fp32 = grads(&exact);
+        for g in &fp32 {
+            let norm = g.norm().double_value(&[]);
+            assert!(norm.is_finite() && norm > 0.0, "fp32 gradient norm {norm}");
+        }
+        let Some(approx) = approx else {
+            return;
+        };
+        let cosine = |a: &Tensor, b: &Tensor| {
+            ((a * b).sum(Kind::Float) / (a.norm() * b.norm())).double_value(&[])
+        };
+        let bf16 = grads(&approx);
+        // A broken path through the bf16 activations gives a cosine near 0. Rounding alone, over
+        // random initial weights (torch's generator is shared by parallel tests), left single small
+        // bias gradients as low as 0.976 in repeated runs, and all of them together 0.989 to 0.999.
+        for (g32, g16) in fp32.iter().zip(&bf16) {
+            let c = cosine(g32, g16);
             assert!(
-                cosine > 0.98,
-                "cosine {cosine} for a gradient of shape {:?}",
+                c > 0.95,
+                "cosine {c} for a gradient of shape {:?}",
                 g32.size()
             );
         }
+        let flat = |gs: &[Tensor]| {
+            Tensor::cat(&gs.iter().map(|g| g.flatten(0, -1)).collect::<Vec<_>>(), 0)
+        };
+        let whole = cosine(&flat(&fp32), &flat(&bf16));
+        assert!(whole > 0.98, "cosine {whole} of all gradients together");
     }
 
     #[test]

@@ -7,8 +7,10 @@
 //! rlkit's order (see [`Sac::update`]): the temperature step, then every loss from the networks as they
 //! were, then the policy, critic and target steps.
 //!
-//! `precision = "bf16"` runs the hidden layers' products in bfloat16 (AMX on CPUs that have it) with
-//! fp32 master weights, fp32 output layers, losses and optimiser; `"f32"` (the default) is plain fp32.
+//! `precision = "bf16"` runs the hidden layers' products in bfloat16 with fp32 master weights, fp32
+//! output layers, losses and optimiser; `"f32"` is plain fp32; `"auto"` (the default) is bf16 where the
+//! CPU has native bf16 (AMX or AVX512-BF16) and fp32 elsewhere ([`crate::cpu`]). Each process resolves
+//! it for its own CPU, so actors on other machines choose for theirs.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -19,6 +21,7 @@ use wsc_proto::messages::Weights;
 
 use crate::adam::Adam;
 use crate::compute::Precision;
+use crate::cpu::{Bf16Work, PrecisionChoice, PrecisionError};
 use crate::weights::{self, WeightsError};
 
 mod critic;
@@ -42,8 +45,9 @@ pub struct SacConfig {
     /// The policy's log standard deviation is clamped to this range.
     pub log_std_min: f64,
     pub log_std_max: f64,
-    /// Arithmetic of the hidden layers: "f32", or "bf16" (bfloat16 products, fp32 everything else).
-    pub precision: Precision,
+    /// Arithmetic of the hidden layers: "auto", "f32", or "bf16" (bfloat16 products, fp32 everything
+    /// else).
+    pub precision: PrecisionChoice,
 }
 
 impl Default for SacConfig {
@@ -59,12 +63,18 @@ impl Default for SacConfig {
             target_entropy: None,
             log_std_min: -20.0,
             log_std_max: 2.0,
-            precision: Precision::F32,
+            precision: PrecisionChoice::Auto,
         }
     }
 }
 
 impl SacConfig {
+    /// The hidden layers' arithmetic on this CPU (logged; see [`crate::cpu`]).
+    pub fn resolve_precision(&self) -> Result<Precision, PrecisionError> {
+        self.precision
+            .resolve(Bf16Work::Products, "precision in [sac]")
+    }
+
     pub fn validate(&self) -> Result<(), SacError> {
         let bad = |what: &str, why: &str| {
             Err(SacError::Config(format!(
@@ -116,6 +126,8 @@ pub enum SacError {
     },
     #[error(transparent)]
     Weights(#[from] WeightsError),
+    #[error(transparent)]
+    Precision(#[from] PrecisionError),
 }
 
 /// `fanin_init` for hidden layers (U(+-1/sqrt(fan_in)), bias 0.1) and U(+-init_w) for output layers,
@@ -213,8 +225,16 @@ impl Policy {
     /// Network name in broadcast [`Weights`].
     pub const NETWORK: &'static str = "policy";
 
-    pub fn new(path: &nn::Path, inputs: i64, actions: i64, config: &SacConfig) -> Self {
-        let trunk = Trunk::new(&(path / "trunk"), inputs, &config.hidden, config.precision);
+    /// The policy of `config`'s shape, its hidden products in `precision` (resolved from
+    /// `config.precision` by [`SacConfig::resolve_precision`]).
+    pub fn new(
+        path: &nn::Path,
+        inputs: i64,
+        actions: i64,
+        config: &SacConfig,
+        precision: Precision,
+    ) -> Self {
+        let trunk = Trunk::new(&(path / "trunk"), inputs, &config.hidden, precision);
         let width = *config
             .hidden
             .last()
@@ -326,6 +346,7 @@ struct Net<T> {
 /// The learner's SAC state: networks, targets, temperature and their optimisers.
 pub struct Sac {
     config: SacConfig,
+    precision: Precision,
     input_dim: i64,
     action_dim: i64,
     policy: Net<Policy>,
@@ -350,13 +371,14 @@ impl Sac {
         seed: i64,
     ) -> Result<Self, SacError> {
         config.validate()?;
+        let precision = config.resolve_precision()?;
         tch::manual_seed(seed);
         let device = Device::Cpu;
         let policy_vs = nn::VarStore::new(device);
-        let policy = Policy::new(&policy_vs.root(), input_dim, action_dim, &config);
+        let policy = Policy::new(&policy_vs.root(), input_dim, action_dim, &config, precision);
         let twin = || {
             let vs = nn::VarStore::new(device);
-            let net = TwinCritic::new(&vs.root(), input_dim + action_dim, &config);
+            let net = TwinCritic::new(&vs.root(), input_dim + action_dim, &config, precision);
             Net { vs, net }
         };
         let critics = twin();
@@ -394,8 +416,14 @@ impl Sac {
             input_dim,
             action_dim,
             config,
+            precision,
             updates: 0,
         })
+    }
+
+    /// The arithmetic the networks run in, as resolved for this CPU.
+    pub fn precision(&self) -> Precision {
+        self.precision
     }
 
     pub fn updates(&self) -> u64 {
@@ -666,15 +694,15 @@ mod tests {
 
     #[test]
     fn policy_learns_the_action_a_bandit_rewards() {
-        bandit(Precision::F32);
+        bandit(PrecisionChoice::F32);
     }
 
     #[test]
     fn policy_learns_the_bandit_with_bf16_products_too() {
-        bandit(Precision::Bf16);
+        bandit(PrecisionChoice::Bf16);
     }
 
-    fn bandit(precision: Precision) {
+    fn bandit(precision: PrecisionChoice) {
         // Reward -(a - 0.5)^2 per dimension, no bootstrapping: the deterministic action must approach
         // 0.5. The reward is scaled so the entropy bonus (alpha starts at 1) does not dominate 400 steps.
         let config = SacConfig {
@@ -708,7 +736,7 @@ mod tests {
     #[test]
     fn twin_critics_are_two_plain_mlps_on_the_concatenated_input() {
         let vs = nn::VarStore::new(Device::Cpu);
-        let twin = TwinCritic::new(&vs.root(), 5 + 2, &SacConfig::default());
+        let twin = TwinCritic::new(&vs.root(), 5 + 2, &SacConfig::default(), Precision::F32);
         let s = Tensor::randn([9, 5], (Kind::Float, Device::Cpu));
         let a = Tensor::randn([9, 2], (Kind::Float, Device::Cpu)).set_requires_grad(true);
         let q = twin.weights().forward(&s, &a);

@@ -236,6 +236,15 @@ fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     )
     .unwrap();
     assert!(state["updates"].as_u64().unwrap() >= 30, "{state}");
+    // `precision = "auto"` by default; what it resolved to on this CPU is logged and recorded.
+    let log = learner.log_text();
+    let chosen = match (log.contains("chosen=Bf16"), log.contains("chosen=F32")) {
+        (true, false) => "bf16",
+        (false, true) => "f32",
+        _ => panic!("the learner logs one arithmetic precision:\n{log}"),
+    };
+    assert_eq!(state["sac"]["precision"], "auto", "{state}");
+    assert_eq!(state["precision"], chosen, "{state}");
 
     // A restarted learner resumes from its checkpoint.
     let mut learner = r.learner(&p1);

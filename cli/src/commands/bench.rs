@@ -234,7 +234,10 @@ fn disentangle(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
     );
     let mut precisions = vec![Precision::F32];
     if args.bf16 {
-        precisions.push(Precision::Bf16);
+        precisions.push(
+            wsc_models::cpu::PrecisionChoice::Bf16
+                .resolve(wsc_models::cpu::Bf16Work::Convolutions, "--bf16")?,
+        );
     }
     let script_args = [
         "--iters".to_string(),
@@ -326,6 +329,8 @@ fn batch_draw_ms(k: usize, iters: usize) -> f64 {
 }
 
 pub fn run(bench: Bench) -> anyhow::Result<ExitCode> {
+    // Machines of one kind differ in CPU, so every figure is printed with the one it came from.
+    println!("{}", wsc_models::cpu::summary());
     match bench {
         Bench::Env(args) => env(args),
         Bench::Disentangle(args) => disentangle(args),

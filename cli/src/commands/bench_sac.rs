@@ -71,7 +71,7 @@ fn reply(n: usize) -> Vec<u8> {
 /// Times `updates` updates of wsc's learner in `precision`: ms per update, of which fetching, updating.
 fn time_wsc(bytes: &[u8], precision: Precision, updates: usize) -> anyhow::Result<[f64; 3]> {
     let config = SacConfig {
-        precision,
+        precision: precision.into(),
         ..SacConfig::default()
     };
     let mut sac = Sac::new(258, 2, config, 0)?;

@@ -86,7 +86,13 @@ fn measure(
 ) -> anyhow::Result<(Vec<Round>, Vec<f64>, usize)> {
     let sac = Sac::new(inputs, 2, SacConfig::default(), 0)?;
     let actor_vs = nn::VarStore::new(Device::Cpu);
-    let _policy = Policy::new(&actor_vs.root(), inputs, 2, &SacConfig::default());
+    let _policy = Policy::new(
+        &actor_vs.root(),
+        inputs,
+        2,
+        &SacConfig::default(),
+        sac.precision(),
+    );
     let size = sac.policy_weights(0)?.encode().len();
 
     // The actor side: decode and install every message, reporting the instants.

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use wsc_models::compute::Precision;
+use wsc_models::cpu::{Bf16Work, PrecisionChoice};
 use wsc_models::disentangle::{
     self, DisentangleConfig, EvalRecord, Event, ImagesWithFactors, LearningRateDrops, RankLabels,
 };
@@ -39,9 +39,14 @@ pub struct Args {
     /// Torch intra-op threads [default: all cores].
     #[arg(long)]
     threads: Option<i32>,
-    /// Convolutions and products in bfloat16 (AMX on CPUs that have it; fp32 master weights,
-    /// BatchNorm, losses and Adam): about half the fp32 iteration time here (bench/RESULTS.md), its
-    /// effect on the Pearson numbers in results/representation.md. The saved encoder is fp32 either way.
+    /// Arithmetic of the convolutions and products: `auto` is bf16 where the CPU has native bf16 (AMX
+    /// or AVX512-BF16; fp32 master weights, BatchNorm, losses and Adam, about half the fp32 iteration
+    /// time there, bench/RESULTS.md) and fp32 elsewhere; `bf16` forces it (refused where oneDNN has no
+    /// bf16 kernels, slower than fp32 where it is emulated); `f32` never uses it. The saved encoder is
+    /// fp32 either way; each metrics.jsonl line records what ran.
+    #[arg(long, default_value_t = PrecisionChoice::Auto, conflicts_with = "bf16")]
+    precision: PrecisionChoice,
+    /// Short for --precision bf16.
     #[arg(long)]
     bf16: bool,
     /// Adam learning rate of the generator and the encoder (the reference's `gen_lr` and `enc_lr`).
@@ -74,6 +79,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             "{flag} must be a positive number, got {rate}"
         );
     }
+    // Before any data is read: a precision this CPU cannot run is one line and a non-zero exit.
+    let (choice, setting) = if args.bf16 {
+        (PrecisionChoice::Bf16, "--bf16")
+    } else {
+        (args.precision, "--precision bf16")
+    };
+    let precision = choice.resolve(Bf16Work::Convolutions, setting)?;
     let load = |name: &str| {
         let path = args.data.join(name);
         wsc_envs::dataset::load(&path).with_context(|| format!("reading {}", path.display()))
@@ -95,11 +107,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         factor_names: train.factor_names.clone(),
         interest: train.interest.clone(),
         model: RankPairingConfig {
-            precision: if args.bf16 {
-                Precision::Bf16
-            } else {
-                Precision::F32
-            },
+            precision,
             lr: args.lr,
             discriminator_lr: args.dis_lr,
             ..RankPairingConfig::default()

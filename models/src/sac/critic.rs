@@ -26,7 +26,7 @@ pub(super) struct TwinCritic {
 impl TwinCritic {
     /// rlkit's initialisation per critic: hidden weights U(+-1/sqrt(fan_in)) with bias 0.1, the
     /// output layer U(+-3e-3).
-    pub fn new(path: &nn::Path, inputs: i64, config: &SacConfig) -> Self {
+    pub fn new(path: &nn::Path, inputs: i64, config: &SacConfig, precision: Precision) -> Self {
         let trunk = path / "trunk";
         let mut width = inputs;
         let hidden = config
@@ -61,7 +61,7 @@ impl TwinCritic {
         Self {
             hidden,
             out,
-            precision: config.precision,
+            precision,
         }
     }
 

@@ -1,0 +1,344 @@
+//! What this CPU offers for bfloat16, and the arithmetic chosen from it.
+//!
+//! Machines differ: Xeons with AMX or AVX512-BF16 run bf16 products several times faster than fp32;
+//! CPUs with AVX-512 but neither (Skylake to Ice Lake Xeons) run oneDNN's bf16 kernels by converting to
+//! fp32 and back, slower than fp32; CPUs with AVX2 only (many AMD EPYCs) have no oneDNN bf16 kernels at
+//! all, so libtorch refuses bf16 convolutions and computes bf16 products in generic code, about ten
+//! times slower than fp32. [`PrecisionChoice::Auto`], the default everywhere, takes bf16 only where it
+//! is native. The answer comes from libtorch (`csrc/cpu_support.cpp`), so it is what its kernels do,
+//! `ONEDNN_MAX_CPU_ISA` included.
+
+use std::ffi::{c_char, CStr};
+use std::fmt;
+use std::io::Write;
+use std::str::FromStr;
+use std::sync::OnceLock;
+
+use serde::{Deserialize, Serialize};
+
+use crate::compute::Precision;
+
+extern "C" {
+    fn wsc_bf16_support(
+        onednn_bf16: *mut bool,
+        avx512_bf16: *mut bool,
+        amx_bf16: *mut bool,
+    ) -> *mut c_char;
+}
+
+/// How bf16 arithmetic runs on this CPU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Bf16Support {
+    /// bf16 dot products in hardware (AMX-BF16 or AVX512-BF16): faster than fp32.
+    Native,
+    /// oneDNN's bf16 kernels convert to fp32 and back (AVX-512 BW/VL/DQ or AVX-NE-CONVERT without
+    /// bf16 dot products): correct, slower than fp32.
+    Emulated,
+    /// No oneDNN bf16 kernels (AVX2 only): bf16 convolutions are refused, bf16 products run in
+    /// generic code about ten times slower than fp32.
+    Missing,
+}
+
+impl Bf16Support {
+    /// This CPU's, asked of libtorch once per process.
+    pub fn of_this_cpu() -> Self {
+        static SUPPORT: OnceLock<Bf16Support> = OnceLock::new();
+        *SUPPORT.get_or_init(|| {
+            let (mut onednn, mut avx512_bf16, mut amx_bf16) = (false, false, false);
+            // SAFETY: the entry point writes the three flags and returns null, or returns a strdup'd
+            // message that we free.
+            let error = unsafe { wsc_bf16_support(&mut onednn, &mut avx512_bf16, &mut amx_bf16) };
+            if !error.is_null() {
+                // SAFETY: as above, a C string from strdup.
+                let message = unsafe {
+                    let m = CStr::from_ptr(error).to_string_lossy().into_owned();
+                    libc::free(error.cast());
+                    m
+                };
+                tracing::warn!(%message, "could not ask libtorch about bf16; taking it as missing");
+                return Bf16Support::Missing;
+            }
+            match (onednn, avx512_bf16 || amx_bf16) {
+                (false, _) => Bf16Support::Missing,
+                (true, true) => Bf16Support::Native,
+                (true, false) => Bf16Support::Emulated,
+            }
+        })
+    }
+
+    fn describe(self) -> &'static str {
+        match self {
+            Bf16Support::Native => "native bf16 (AMX-BF16 or AVX512-BF16)",
+            Bf16Support::Emulated => {
+                "no bf16 dot products, only conversion to fp32 (AVX-512 or AVX-NE-CONVERT without AMX or AVX512-BF16)"
+            }
+            Bf16Support::Missing => {
+                "no bf16 kernels in oneDNN (it needs AVX-512 BW/VL/DQ, AVX-NE-CONVERT, AVX512-BF16 or AMX)"
+            }
+        }
+    }
+}
+
+/// The CPU's model name (`/proc/cpuinfo`), for messages and for the records next to every figure.
+pub fn model_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|info| {
+            info.lines()
+                .find_map(|l| l.strip_prefix("model name"))
+                .and_then(|rest| rest.split_once(':'))
+                .map(|(_, name)| name.trim().to_owned())
+        })
+        .unwrap_or_else(|| "unknown CPU".to_owned())
+}
+
+/// One line naming the CPU and its bf16 support, printed beside every benchmark figure.
+pub fn summary() -> String {
+    format!(
+        "CPU: {}; {}",
+        model_name(),
+        Bf16Support::of_this_cpu().describe()
+    )
+}
+
+/// What bf16 would be used for: convolutions need oneDNN's bf16 kernels, products only run slowly
+/// without them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Bf16Work {
+    /// Dense-layer products only (the SAC networks).
+    Products,
+    /// Convolutions through oneDNN (the rank-pairing model).
+    Convolutions,
+}
+
+/// The arithmetic a user asks for: a run file's `precision` and `--precision`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PrecisionChoice {
+    /// bf16 where the CPU has native bf16, fp32 elsewhere.
+    #[default]
+    Auto,
+    #[serde(alias = "F32")]
+    F32,
+    #[serde(alias = "Bf16")]
+    Bf16,
+}
+
+impl fmt::Display for PrecisionChoice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            PrecisionChoice::Auto => "auto",
+            PrecisionChoice::F32 => "f32",
+            PrecisionChoice::Bf16 => "bf16",
+        })
+    }
+}
+
+impl From<Precision> for PrecisionChoice {
+    fn from(precision: Precision) -> Self {
+        match precision {
+            Precision::F32 => PrecisionChoice::F32,
+            Precision::Bf16 => PrecisionChoice::Bf16,
+        }
+    }
+}
+
+impl FromStr for PrecisionChoice {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.to_ascii_lowercase().as_str() {
+            "auto" => Ok(PrecisionChoice::Auto),
+            "f32" | "fp32" => Ok(PrecisionChoice::F32),
+            "bf16" => Ok(PrecisionChoice::Bf16),
+            _ => Err(format!(
+                "unknown precision {s:?}: expected auto, f32 or bf16"
+            )),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum PrecisionError {
+    #[error(
+        "{setting} asks for bf16 convolutions, but this CPU ({cpu}) has {}: drop {setting} or use auto or f32",
+        Bf16Support::Missing.describe()
+    )]
+    Bf16Unavailable { setting: &'static str, cpu: String },
+}
+
+impl PrecisionChoice {
+    /// The arithmetic to run `work` in on this CPU, logged with the reason. `setting` names what the
+    /// user set (a flag or a run-file key), for the messages.
+    ///
+    /// An explicit bf16 without native support warns that it is emulated and slow; bf16 convolutions
+    /// where oneDNN has no bf16 kernels are refused, since libtorch would abort mid-run.
+    pub fn resolve(
+        self,
+        work: Bf16Work,
+        setting: &'static str,
+    ) -> Result<Precision, PrecisionError> {
+        self.resolve_on(Bf16Support::of_this_cpu(), work, setting)
+    }
+
+    fn resolve_on(
+        self,
+        support: Bf16Support,
+        work: Bf16Work,
+        setting: &'static str,
+    ) -> Result<Precision, PrecisionError> {
+        let cpu = model_name();
+        let precision = match (self, support) {
+            (PrecisionChoice::F32, _) => Precision::F32,
+            (PrecisionChoice::Auto, Bf16Support::Native) => Precision::Bf16,
+            (PrecisionChoice::Auto, _) => Precision::F32,
+            (PrecisionChoice::Bf16, Bf16Support::Missing) if work == Bf16Work::Convolutions => {
+                return Err(PrecisionError::Bf16Unavailable { setting, cpu });
+            }
+            (PrecisionChoice::Bf16, Bf16Support::Native) => Precision::Bf16,
+            (PrecisionChoice::Bf16, _) => {
+                tracing::warn!(
+                    %cpu,
+                    "{setting}: this CPU has {}, so bf16 is emulated and slower than fp32; \
+                     auto or f32 would be faster",
+                    support.describe()
+                );
+                Precision::Bf16
+            }
+        };
+        tracing::info!(
+            requested = %self,
+            chosen = ?precision,
+            %cpu,
+            bf16 = support.describe(),
+            "arithmetic precision"
+        );
+        Ok(precision)
+    }
+}
+
+/// For tests of bf16 convolutions: whether they can run here. Where they cannot, says so on the
+/// terminal (past the test harness's capture, so that the skip is seen) and the test should return.
+pub fn bf16_convolutions_or_skip(test: &str) -> bool {
+    let support = Bf16Support::of_this_cpu();
+    if support != Bf16Support::Missing {
+        return true;
+    }
+    let _ = writeln!(
+        std::io::stderr(),
+        "skipped: {test} (bf16 convolutions; this CPU, {}, has {})",
+        model_name(),
+        support.describe()
+    );
+    false
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn auto_takes_bf16_only_where_it_is_native() {
+        for (support, expected) in [
+            (Bf16Support::Native, Precision::Bf16),
+            (Bf16Support::Emulated, Precision::F32),
+            (Bf16Support::Missing, Precision::F32),
+        ] {
+            for work in [Bf16Work::Products, Bf16Work::Convolutions] {
+                let got = PrecisionChoice::Auto.resolve_on(support, work, "--precision");
+                assert_eq!(got, Ok(expected), "{support:?} {work:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn explicit_bf16_runs_where_it_can_and_is_refused_for_convolutions_without_kernels() {
+        let bf16 = |support, work| PrecisionChoice::Bf16.resolve_on(support, work, "--bf16");
+        assert_eq!(
+            bf16(Bf16Support::Emulated, Bf16Work::Convolutions),
+            Ok(Precision::Bf16)
+        );
+        assert_eq!(
+            bf16(Bf16Support::Missing, Bf16Work::Products),
+            Ok(Precision::Bf16)
+        );
+        let error = bf16(Bf16Support::Missing, Bf16Work::Convolutions).unwrap_err();
+        let message = error.to_string();
+        assert!(
+            message.starts_with("--bf16 asks for bf16 convolutions"),
+            "{message}"
+        );
+        assert!(message.contains("drop --bf16"), "{message}");
+        assert!(!message.contains('\n'), "{message}");
+    }
+
+    #[test]
+    fn explicit_f32_is_f32_everywhere() {
+        for support in [
+            Bf16Support::Native,
+            Bf16Support::Emulated,
+            Bf16Support::Missing,
+        ] {
+            let got = PrecisionChoice::F32.resolve_on(support, Bf16Work::Convolutions, "x");
+            assert_eq!(got, Ok(Precision::F32));
+        }
+    }
+
+    #[test]
+    fn choices_parse_from_flags_and_run_files() {
+        for (text, choice) in [
+            ("auto", PrecisionChoice::Auto),
+            ("f32", PrecisionChoice::F32),
+            ("FP32", PrecisionChoice::F32),
+            ("bf16", PrecisionChoice::Bf16),
+        ] {
+            assert_eq!(text.parse::<PrecisionChoice>(), Ok(choice));
+        }
+        assert!("fp16".parse::<PrecisionChoice>().is_err());
+        #[derive(Deserialize)]
+        struct Section {
+            precision: PrecisionChoice,
+        }
+        let parsed: Section = serde_json::from_str(r#"{"precision": "bf16"}"#).unwrap();
+        assert_eq!(parsed.precision, PrecisionChoice::Bf16);
+    }
+
+    #[test]
+    fn libtorch_answers_for_this_cpu() {
+        // Whatever the CPU, the answer must agree with libtorch's own list of what it detected.
+        let support = Bf16Support::of_this_cpu();
+        let capabilities = capabilities();
+        let native = capabilities
+            .iter()
+            .any(|c| c == "avx512_bf16" || c == "amx_bf16");
+        let avx512bw = capabilities.iter().any(|c| c == "avx512bw");
+        eprintln!(
+            "{}: {support:?}; libtorch sees {capabilities:?}",
+            model_name()
+        );
+        match support {
+            Bf16Support::Native => assert!(native),
+            Bf16Support::Emulated => assert!(!native),
+            // Only where the CPU lacks AVX-512 BW, or oneDNN was capped below it.
+            Bf16Support::Missing => assert!(
+                !avx512bw || std::env::var_os("ONEDNN_MAX_CPU_ISA").is_some(),
+                "{capabilities:?}"
+            ),
+        }
+    }
+
+    fn capabilities() -> Vec<String> {
+        extern "C" {
+            fn wsc_cpu_capabilities() -> *mut c_char;
+        }
+        // SAFETY: the entry point returns a strdup'd C string, freed here.
+        let names = unsafe {
+            let p = wsc_cpu_capabilities();
+            let s = CStr::from_ptr(p).to_string_lossy().into_owned();
+            libc::free(p.cast());
+            s
+        };
+        names.split(',').map(str::to_owned).collect()
+    }
+}
