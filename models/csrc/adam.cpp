@@ -8,6 +8,7 @@
 // four buffers and writes three.
 
 #include <ATen/ATen.h>
+#include "isa.h"
 #include "parallel.h"
 #include <torch/csrc/autograd/variable.h>
 
@@ -56,7 +57,7 @@ __attribute__((target("avx512f"))) void update_avx512(float* p, const float* g, 
 }
 
 bool has_avx512f() {
-  static const bool has = __builtin_cpu_supports("avx512f");
+  static const bool has = __builtin_cpu_supports("avx512f") && !avx512_capped_by_environment();
   return has;
 }
 

@@ -9,6 +9,7 @@
 // backward for the input and weight gradients that are needed, and the bias gradient as a sum.
 
 #include <ATen/ATen.h>
+#include "isa.h"
 #include "parallel.h"
 #include <ATen/core/dispatch/Dispatcher.h>
 #include <torch/csrc/autograd/custom_function.h>
@@ -95,7 +96,8 @@ __attribute__((target("avx512f,avx512bw,avx512bf16"))) void leaky_mask_bf16_avx5
 }
 
 bool has_avx512_bf16() {
-  static const bool has = __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512bf16");
+  static const bool has = __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512bf16") &&
+                          !avx512_capped_by_environment();
   return has;
 }
 
@@ -165,7 +167,7 @@ __attribute__((target("avx512f,avx512bw"))) void transpose_tile_u16(const uint16
 }
 
 bool has_avx512bw() {
-  static const bool has = __builtin_cpu_supports("avx512bw");
+  static const bool has = __builtin_cpu_supports("avx512bw") && !avx512_capped_by_environment();
   return has;
 }
 
