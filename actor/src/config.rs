@@ -1,6 +1,37 @@
-//! The actor's configuration (`[actor]` section of the run configuration file).
+//! The actor's configuration: the `[actor]` section of the run configuration file, and the options of
+//! one actor process ([`ActorOptions`]), which `wsc-actor` builds from its flags.
+
+use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
+use wsc_models::sac::SacConfig;
+use wsc_node::method::Method;
+use wsc_node::network::NetworkArgs;
+
+/// Everything [`crate::service::serve`] needs.
+#[derive(Debug, Clone)]
+pub struct ActorOptions {
+    /// Run name: every key is under `wsc/<run>/`.
+    pub run: String,
+    /// Task name (`wsc envs` lists them).
+    pub task: String,
+    /// Actor id (letters, digits, '-', '_', '.'); unique within the run.
+    pub id: String,
+    /// `wsc disentangle` output (WSC's goal space; a RIG run does not need it).
+    pub disentangle: Option<PathBuf>,
+    /// `wsc vae` output: the observation encoder.
+    pub vae: PathBuf,
+    /// Goal images with their factors (a dataset's eval.npz) for evaluation episodes.
+    pub goals: PathBuf,
+    /// Where the actor keeps its epoch counter (`<id>.epoch`), so a restart gets a new epoch.
+    pub state_dir: PathBuf,
+    /// Stop after this many exploration episodes; `None` runs until shutdown.
+    pub max_episodes: Option<u64>,
+    pub method: Method,
+    pub actor: ActorConfig,
+    pub sac: SacConfig,
+    pub network: NetworkArgs,
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -1,6 +1,8 @@
 //! `wsc-learner`: the SAC learner of the distributed WSC loop.
 //!
-//! * [`config`]: the typed `[learner]` configuration (SAC itself is `[sac]`, shared with the actors).
+//! * [`service`]: the learner service itself ([`service::serve`]), which `wsc-learner` calls.
+//! * [`config`]: the typed `[learner]` configuration (SAC itself is `[sac]`, shared with the actors) and
+//!   the options of one learner process.
 //! * [`prefetch`]: a thread that keeps batches coming from the replay server while updates run.
 //! * [`batch`]: wire batches to tensors.
 //! * [`checkpoint`]: networks, optimisers, temperature and counters on disk, and resume.
@@ -11,3 +13,4 @@ pub mod checkpoint;
 pub mod config;
 pub mod prefetch;
 pub mod progress;
+pub mod service;

@@ -1,0 +1,372 @@
+//! The actor service: rolls out the goal-conditioned policy in MuJoCo and publishes each episode to the
+//! replay server. Between episodes it installs the newest policy weights and asks the replay's rate
+//! limiter for admission; every few episodes it runs a deterministic evaluation episode on a held-out
+//! goal image and reports the true goal distance in its stats. [`serve`] is the whole service:
+//! `wsc-actor` parses flags into [`ActorOptions`] and calls it.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use wsc_envs::{Env, Task};
+use wsc_node::query::{ask, Answer};
+use wsc_node::shutdown::Shutdown;
+use wsc_node::stats::StatsPublisher;
+use wsc_node::waiting::WaitLog;
+use wsc_proto::messages::{ActorId, Admission, Episode, Weights};
+use wsc_proto::topics::{Role, Topics};
+use wsc_proto::WireMessage;
+use zenoh::handlers::RingChannel;
+use zenoh::qos::CongestionControl;
+use zenoh::{Session, Wait};
+
+use crate::agent::Agent;
+use crate::config::{ActorConfig, ActorOptions};
+use crate::rollout::{episode_seed, run_episode, Goal, Rollout};
+
+/// Runs the actor until `shutdown` is requested or `max_episodes` exploration episodes are done.
+pub fn serve(options: &ActorOptions, shutdown: &Shutdown) -> anyhow::Result<()> {
+    let config = &options.actor;
+    options.sac.validate()?;
+    let task = Task::by_name(&options.task)?;
+    let topics = Topics::new(&options.run)?;
+    let episodes_key = topics.episodes(&options.id)?;
+    tch::set_num_threads(config.torch_threads);
+
+    let method = options.method;
+    let mut agent = Agent::load(
+        task,
+        method,
+        options.disentangle.as_deref(),
+        &options.vae,
+        &options.sac,
+    )?;
+    let goal_images = GoalImages::load(&options.goals, task)?;
+    let mut env = Env::new(task)?;
+    let epoch = next_epoch(&options.state_dir, &options.id)?;
+    tracing::info!(id = options.id, epoch, task = task.name, %method, "actor starting");
+
+    let session = options.network.open("client")?;
+    let result = serve_on(
+        &session,
+        options,
+        &topics,
+        &episodes_key,
+        epoch,
+        &mut agent,
+        &goal_images,
+        &mut env,
+        shutdown,
+    );
+    wsc_node::network::close(session);
+    result
+}
+
+/// Reads, increments and writes `<dir>/<id>.epoch`.
+fn next_epoch(dir: &Path, id: &str) -> anyhow::Result<u32> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let path = dir.join(format!("{id}.epoch"));
+    let epoch = match std::fs::read_to_string(&path) {
+        Ok(text) => text
+            .trim()
+            .parse::<u32>()
+            .with_context(|| format!("{} does not hold an epoch number", path.display()))?
+            .wrapping_add(1),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => 0,
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    std::fs::write(&path, format!("{epoch}\n"))
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(epoch)
+}
+
+struct GoalImages {
+    images: Vec<u8>,
+    factors: Vec<f32>,
+    k: usize,
+}
+
+impl GoalImages {
+    fn load(path: &Path, task: &Task) -> anyhow::Result<Self> {
+        let d = wsc_envs::dataset::load(path)?;
+        let k = task.factors().len();
+        if d.factor_names.len() != k {
+            bail!(
+                "{} has {} factors, task {} has {k}",
+                path.display(),
+                d.factor_names.len(),
+                task.name
+            );
+        }
+        Ok(Self {
+            images: d.images,
+            factors: d.factors,
+            k,
+        })
+    }
+
+    fn len(&self) -> usize {
+        self.factors.len() / self.k
+    }
+
+    fn goal(&self, agent: &Agent, i: usize) -> Goal {
+        let n = wsc_proto::messages::IMAGE_BYTES;
+        let (_, achieved) = agent.observe(&self.images[i * n..(i + 1) * n]);
+        Goal {
+            latent: achieved,
+            factors: Some(self.factors[i * self.k..(i + 1) * self.k].to_vec()),
+        }
+    }
+}
+
+/// Running totals for the stats record.
+#[derive(Default)]
+struct Totals {
+    env_steps: u64,
+    episodes: u64,
+    eval_episodes: u64,
+    eval_final_distance_sum: f64,
+    eval_mean_distance_sum: f64,
+    last_eval_final_distance: Option<f32>,
+    recent_latent_distance: VecDeque<f32>,
+    bad_weights: u64,
+    /// When a refusal of weights was last logged (a mismatched actor is refused every broadcast).
+    refusal_logged: Option<Instant>,
+    weights_updates: u64,
+}
+
+/// How often a run of refused weights repeats its warning.
+const REFUSAL_LOG_EVERY: Duration = Duration::from_secs(10);
+
+fn install(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, String>) {
+    match w {
+        Ok(w) if agent.policy_version().is_none_or(|v| w.version > v) => {
+            let version = w.version;
+            match agent.load_policy(&w) {
+                Ok(()) => {
+                    totals.weights_updates += 1;
+                    tracing::debug!(version, "installed policy weights");
+                }
+                Err(e) => {
+                    totals.bad_weights += 1;
+                    if totals
+                        .refusal_logged
+                        .is_none_or(|t| t.elapsed() >= REFUSAL_LOG_EVERY)
+                    {
+                        totals.refusal_logged = Some(Instant::now());
+                        tracing::warn!(
+                            "refused policy weights version {version} ({} refused so far): {e} \
+                             (this actor runs method {} with its [sac]; the learner's must be the \
+                             same)",
+                            totals.bad_weights,
+                            agent.method()
+                        );
+                    }
+                }
+            }
+        }
+        Ok(_) => {}
+        Err(e) => {
+            totals.bad_weights += 1;
+            tracing::warn!("dropped a bad weights message: {e}");
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn serve_on(
+    session: &Session,
+    options: &ActorOptions,
+    topics: &Topics,
+    episodes_key: &str,
+    epoch: u32,
+    agent: &mut Agent,
+    goal_images: &GoalImages,
+    env: &mut Env,
+    shutdown: &Shutdown,
+) -> anyhow::Result<()> {
+    let config: &ActorConfig = &options.actor;
+    let task = env.task();
+    let publisher = session
+        .declare_publisher(episodes_key.to_string())
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("declaring {episodes_key}: {e}"))?;
+    // Latest-wins: a slow actor never holds up the learner's broadcast.
+    let weights = session
+        .declare_subscriber(topics.weights())
+        .with(RingChannel::new(1))
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", topics.weights()))?;
+    let mut stats = StatsPublisher::declare(
+        session,
+        topics,
+        Role::Actor,
+        &options.id,
+        Duration::from_secs_f64(config.stats_every_s),
+    )?;
+    let timeout = Duration::from_secs_f64(config.answer_timeout_s);
+    let log_every = Duration::from_secs_f64(config.wait_log_every_s);
+    let mut weights_wait =
+        WaitLog::new(format!("policy weights on {}", topics.weights()), log_every);
+    let mut admission_wait = WaitLog::new(format!("admission on {}", topics.admit()), log_every);
+    let mut totals = Totals::default();
+    let mut index = 0u64;
+    let started = Instant::now();
+
+    while !shutdown.requested() && options.max_episodes.is_none_or(|m| totals.episodes < m) {
+        // At the top, so an actor that waits (for weights or admission) still reports.
+        if stats.due() {
+            stats.publish(values(&totals, agent, epoch, started));
+        }
+        while let Ok(Some(sample)) = weights.try_recv() {
+            let w = Weights::decode(&sample.payload().to_bytes()).map_err(|e| e.to_string());
+            install(agent, &mut totals, w);
+        }
+        if agent.policy_version().is_none() {
+            match ask::<Weights>(session, &topics.weights(), None, timeout) {
+                Answer::Reply(w) => install(agent, &mut totals, Ok(w)),
+                Answer::Bad(e) => install(agent, &mut totals, Err(e)),
+                Answer::NoAnswer => weights_wait.tick("no learner has answered yet"),
+            }
+            if agent.policy_version().is_none() {
+                shutdown.sleep(Duration::from_millis(200));
+                continue;
+            }
+            weights_wait.reset();
+        }
+        match ask::<Admission>(session, &topics.admit(), None, timeout) {
+            Answer::Reply(a) if a.admitted => admission_wait.reset(),
+            Answer::Reply(a) => {
+                admission_wait.tick(&a.reason);
+                shutdown.sleep(Duration::from_millis(100));
+                continue;
+            }
+            Answer::Bad(e) => {
+                admission_wait.tick(&format!("bad answer: {e}"));
+                shutdown.sleep(Duration::from_millis(500));
+                continue;
+            }
+            Answer::NoAnswer => {
+                admission_wait.tick("no replay server answers");
+                continue;
+            }
+        }
+
+        let seed = episode_seed(config.seed, &options.id, epoch, index);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let goal = if rng.gen::<f64>() < config.image_goal_fraction {
+            goal_images.goal(agent, rng.gen_range(0..goal_images.len()))
+        } else {
+            Goal {
+                latent: agent.prior_goal(&mut rng),
+                factors: None,
+            }
+        };
+        let version = agent.policy_version().unwrap_or(0);
+        let Some(rollout) = run_episode(env, agent, seed, goal, false, || !shutdown.requested())?
+        else {
+            tracing::info!("episode abandoned for shutdown");
+            break;
+        };
+        let (steps, latent_distance) = (rollout.steps, rollout.final_latent_distance);
+        let episode = to_message(rollout, task, &options.id, epoch, index, version, agent);
+        if let Err(e) = publisher.put(episode.encode()).wait() {
+            tracing::warn!("could not publish episode {index}: {e}");
+        }
+        index += 1;
+        totals.episodes += 1;
+        totals.env_steps += steps as u64;
+        totals.recent_latent_distance.push_back(latent_distance);
+        if totals.recent_latent_distance.len() > 20 {
+            totals.recent_latent_distance.pop_front();
+        }
+
+        if config.eval_every > 0 && totals.episodes % config.eval_every == 0 {
+            let i = (rng.gen::<u64>() % goal_images.len() as u64) as usize;
+            let goal = goal_images.goal(agent, i);
+            if let Some(r) = run_episode(env, agent, seed ^ 0xe7a1, goal, true, || {
+                !shutdown.requested()
+            })? {
+                let (last, mean) = (r.final_goal_distance, r.mean_goal_distance);
+                if let (Some(last), Some(mean)) = (last, mean) {
+                    totals.eval_episodes += 1;
+                    totals.eval_final_distance_sum += f64::from(last);
+                    totals.eval_mean_distance_sum += f64::from(mean);
+                    totals.last_eval_final_distance = Some(last);
+                }
+            }
+        }
+    }
+    stats.publish(values(&totals, agent, epoch, started));
+    tracing::info!(
+        episodes = totals.episodes,
+        env_steps = totals.env_steps,
+        "actor stopping"
+    );
+    Ok(())
+}
+
+fn to_message(
+    r: Rollout,
+    task: &Task,
+    id: &str,
+    epoch: u32,
+    index: u64,
+    version: u64,
+    agent: &Agent,
+) -> Episode {
+    Episode {
+        actor: ActorId {
+            id: id.to_string(),
+            epoch,
+        },
+        episode_index: index,
+        chunk: 0,
+        chunks: 1,
+        seed: r.seed,
+        task: task.name.to_string(),
+        policy_version: version,
+        steps: r.steps as u32,
+        action_dim: task.action_dim() as u32,
+        goal_dim: agent.goal_dim() as u32,
+        factor_dim: task.factors().len() as u32,
+        latent_dim: agent.latent_dim() as u32,
+        frames: r.frames,
+        actions: r.actions,
+        goal: r.goal.latent,
+        achieved: r.achieved,
+        factors: r.factors,
+        observation_latents: r.observation_latents,
+    }
+}
+
+fn values(t: &Totals, agent: &Agent, epoch: u32, started: Instant) -> BTreeMap<String, f64> {
+    let mut v = BTreeMap::new();
+    let elapsed = started.elapsed().as_secs_f64().max(1e-3);
+    v.insert("epoch".into(), f64::from(epoch));
+    v.insert("env_steps".into(), t.env_steps as f64);
+    v.insert("episodes".into(), t.episodes as f64);
+    v.insert("env_steps_per_s".into(), t.env_steps as f64 / elapsed);
+    v.insert(
+        "policy_version".into(),
+        agent.policy_version().map_or(-1.0, |x| x as f64),
+    );
+    v.insert("weights_updates".into(), t.weights_updates as f64);
+    v.insert("bad_messages".into(), t.bad_weights as f64);
+    v.insert("eval_episodes".into(), t.eval_episodes as f64);
+    v.insert("eval_final_distance_sum".into(), t.eval_final_distance_sum);
+    v.insert("eval_mean_distance_sum".into(), t.eval_mean_distance_sum);
+    if let Some(d) = t.last_eval_final_distance {
+        v.insert("eval_final_distance".into(), f64::from(d));
+    }
+    if !t.recent_latent_distance.is_empty() {
+        let n = t.recent_latent_distance.len() as f64;
+        let sum: f32 = t.recent_latent_distance.iter().sum();
+        v.insert("latent_distance_final".into(), f64::from(sum) / n);
+    }
+    v
+}

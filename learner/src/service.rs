@@ -1,0 +1,322 @@
+//! The learner service: pulls relabelled batches from the replay server, runs SAC updates, and broadcasts
+//! the policy (pushed on `wsc/<run>/weights` every `publish_every` updates, and answered on the same key
+//! for actors that join later). Checkpoints periodically and on shutdown; resumes from its checkpoint.
+//! [`serve`] is the whole service: `wsc-learner` parses flags into [`LearnerOptions`] and calls it.
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use wsc_envs::Task;
+use wsc_models::sac::Sac;
+use wsc_node::shutdown::Shutdown;
+use wsc_node::stats::StatsPublisher;
+use wsc_node::waiting::WaitLog;
+use wsc_proto::messages::SampleRequest;
+use wsc_proto::stats::StatsRecord;
+use wsc_proto::topics::{Role, Topics};
+use wsc_proto::WireMessage;
+use zenoh::qos::CongestionControl;
+use zenoh::{Session, Wait};
+
+use crate::checkpoint::{self, State};
+use crate::config::{LearnerConfig, LearnerOptions};
+use crate::prefetch::{Fetched, Prefetcher};
+use crate::progress::{self, Progress};
+
+/// Runs the learner until its budget is reached or `shutdown` is requested, checkpointing on the way
+/// out.
+pub fn serve(options: &LearnerOptions, shutdown: &Shutdown) -> anyhow::Result<()> {
+    let config = &options.learner;
+    config.validate().map_err(anyhow::Error::msg)?;
+    let task = Task::by_name(&options.task)?;
+    let topics = Topics::new(&options.run)?;
+    if config.torch_threads > 0 {
+        tch::set_num_threads(config.torch_threads);
+    }
+    let (vae_info, _, _) = wsc_models::vae::load(&options.vae)
+        .with_context(|| format!("reading the observation VAE in {}", options.vae.display()))?;
+    let method = options.method;
+    let goal_dim = wsc_node::method::goal_dim(method, task.interest().len(), vae_info.latents);
+    let input_dim = (vae_info.latents + goal_dim) as i64;
+    tracing::info!(%method, input_dim, "policy input: VAE latents and goal");
+    let action_dim = task.action_dim() as i64;
+    std::fs::create_dir_all(&options.out)
+        .with_context(|| format!("creating {}", options.out.display()))?;
+
+    let mut sac = Sac::new(input_dim, action_dim, options.sac.clone(), config.seed)?;
+    let mut state = State {
+        updates: 0,
+        version: 0,
+        env_steps: 0,
+        task: task.name.to_string(),
+        method,
+        input_dim,
+        action_dim,
+        sac: options.sac.clone(),
+        precision: Some(sac.precision()),
+    };
+    match checkpoint::restore(&options.out, &mut sac, &state)? {
+        Some(saved) => {
+            tracing::info!(
+                updates = saved.updates,
+                version = saved.version,
+                "resumed from {}",
+                checkpoint::path(&options.out).display()
+            );
+            // This session's arithmetic, which may differ from the one that wrote the checkpoint.
+            state = State {
+                sac: state.sac.clone(),
+                precision: state.precision,
+                ..saved
+            };
+        }
+        None => tracing::info!("no checkpoint in {}: starting fresh", options.out.display()),
+    }
+
+    let session = options.network.open("client")?;
+    let result = serve_on(&session, options, &topics, &mut sac, &mut state, shutdown);
+    wsc_node::network::close(session);
+    result
+}
+
+/// The latest encoded weights, shared with the queryable that answers late joiners.
+type Latest = Arc<Mutex<Arc<Vec<u8>>>>;
+
+fn serve_on(
+    session: &Session,
+    options: &LearnerOptions,
+    topics: &Topics,
+    sac: &mut Sac,
+    state: &mut State,
+    shutdown: &Shutdown,
+) -> anyhow::Result<()> {
+    let config: &LearnerConfig = &options.learner;
+    let weights_key = topics.weights();
+    let publisher = session
+        .declare_publisher(weights_key.clone())
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("declaring {weights_key}: {e}"))?;
+    let latest: Latest = Arc::new(Mutex::new(Arc::new(Vec::new())));
+    let answer = latest.clone();
+    let _weights_queryable = session
+        .declare_queryable(weights_key.clone())
+        .callback(move |query| {
+            // Cheap: an Arc clone under the lock, the reply outside it.
+            let bytes = answer.lock().map(|b| b.clone()).unwrap_or_default();
+            if !bytes.is_empty() {
+                let _ = query
+                    .reply(query.key_expr().clone(), bytes.as_slice())
+                    .wait();
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("declaring the {weights_key} queryable: {e}"))?;
+    let others = session
+        .declare_subscriber(topics.all_stats())
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", topics.all_stats()))?;
+    let mut stats = StatsPublisher::declare(
+        session,
+        topics,
+        Role::Learner,
+        &options.id,
+        Duration::from_secs_f64(config.stats_every_s),
+    )?;
+
+    let publish = |sac: &Sac, state: &mut State| -> anyhow::Result<()> {
+        let w = sac.policy_weights(sac.updates())?;
+        let bytes = Arc::new(w.encode());
+        if let Ok(mut l) = latest.lock() {
+            *l = bytes.clone();
+        }
+        publisher
+            .put(bytes.as_slice())
+            .wait()
+            .map_err(|e| anyhow::anyhow!("publishing weights: {e}"))?;
+        state.version = w.version;
+        Ok(())
+    };
+    publish(sac, state)?;
+    tracing::info!(version = state.version, "published the initial policy");
+
+    let prefetcher = Prefetcher::start(
+        session.clone(),
+        topics.sample(),
+        SampleRequest {
+            batch_size: config.batch_size,
+            kind: state.method,
+            with_images: false,
+            learner_version: 0,
+        },
+        config.prefetch,
+        Duration::from_secs_f64(config.request_timeout_s),
+        Duration::from_secs_f64(config.wait_log_every_s),
+        shutdown.clone(),
+    );
+    prefetcher
+        .version
+        .store(state.version, std::sync::atomic::Ordering::Relaxed);
+    let metrics_path = options.out.join("metrics.jsonl");
+    let mut progress = Progress::starting_at(state.env_steps);
+    let started = Instant::now();
+    let mut last_line = (Instant::now(), sac.updates());
+    let mut last_checkpoint = Instant::now();
+    let mut rate_mark = (Instant::now(), sac.updates());
+    let mut last_stats: Option<wsc_models::sac::UpdateStats> = None;
+    let mut idle = WaitLog::new(
+        "the first batch",
+        Duration::from_secs_f64(config.wait_log_every_s),
+    );
+    let log_every = Duration::from_secs_f64(config.log_every_s);
+    let checkpoint_every = Duration::from_secs_f64(config.checkpoint_every_s);
+    let mut stop_reason = "shutdown requested";
+
+    let outcome: anyhow::Result<()> = loop {
+        if shutdown.requested() {
+            break Ok(());
+        }
+        while let Ok(Some(sample)) = others.try_recv() {
+            if let Ok(r) = StatsRecord::from_json(&sample.payload().to_bytes()) {
+                progress.observe(&r);
+            }
+        }
+        if options.budget.is_some_and(|b| progress.env_steps >= b) {
+            stop_reason = "env-step budget reached";
+            break Ok(());
+        }
+        if options.max_updates.is_some_and(|m| sac.updates() >= m) {
+            stop_reason = "update budget reached";
+            break Ok(());
+        }
+        match prefetcher.batches.recv_timeout(Duration::from_millis(200)) {
+            Ok(Fetched::Batch(batch)) => {
+                idle.reset();
+                progress.env_steps = progress.env_steps.max(batch.inserted_transitions);
+                let tensors = crate::batch::to_tensors(&batch);
+                match sac.update(&tensors) {
+                    Ok(s) => {
+                        progress.record_update(s);
+                        last_stats = Some(s);
+                    }
+                    Err(e) => {
+                        break Err(anyhow::anyhow!(
+                            "stopping the learner: {e}. The last good checkpoint in {} is kept",
+                            checkpoint::path(&options.out).display()
+                        ))
+                    }
+                }
+                if sac.updates().is_multiple_of(config.publish_every) {
+                    if let Err(e) = publish(sac, state) {
+                        tracing::warn!("{}", wsc_node::error_chain(&e));
+                    }
+                    prefetcher
+                        .version
+                        .store(state.version, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+            Ok(Fetched::Refused(reason)) => {
+                break Err(anyhow::anyhow!(
+                    "the replay server refused the learner's sample request: {reason}"
+                ));
+            }
+            Err(_) => {
+                if sac.updates() == state.updates {
+                    idle.tick("the replay server is warming up or unreachable");
+                }
+            }
+        }
+        if last_line.0.elapsed() >= log_every {
+            let dt = last_line.0.elapsed().as_secs_f64();
+            let rate = (sac.updates() - last_line.1) as f64 / dt;
+            let line = progress.line(started.elapsed().as_secs_f64(), sac.updates(), rate);
+            if let Err(e) = progress::append(&metrics_path, &line) {
+                tracing::warn!("writing {}: {e}", metrics_path.display());
+            }
+            tracing::info!(
+                updates = line.updates,
+                env_steps = line.env_steps,
+                updates_per_s = format!("{rate:.1}"),
+                q1_loss = line.q1_loss.map(|v| format!("{v:.4}")),
+                alpha = line.alpha.map(|v| format!("{v:.4}")),
+                eval_final_distance = line.eval_final_distance.map(|v| format!("{v:.4}")),
+                "progress"
+            );
+            last_line = (Instant::now(), sac.updates());
+        }
+        if stats.due() {
+            let bad = prefetcher
+                .bad_replies
+                .load(std::sync::atomic::Ordering::Relaxed);
+            let mut v = values(sac, state, &progress, last_stats, bad);
+            let dt = rate_mark.0.elapsed().as_secs_f64().max(1e-3);
+            v.insert(
+                "updates_per_s".into(),
+                (sac.updates() - rate_mark.1) as f64 / dt,
+            );
+            rate_mark = (Instant::now(), sac.updates());
+            stats.publish(v);
+        }
+        if last_checkpoint.elapsed() >= checkpoint_every {
+            save(options, sac, state, &progress)?;
+            last_checkpoint = Instant::now();
+        }
+    };
+    let bad = prefetcher
+        .bad_replies
+        .load(std::sync::atomic::Ordering::Relaxed);
+    prefetcher.stop();
+    outcome?;
+    tracing::info!("{stop_reason}: writing the final checkpoint");
+    if sac.updates() > state.version {
+        publish(sac, state)?;
+    }
+    let rate = (sac.updates() - last_line.1) as f64 / last_line.0.elapsed().as_secs_f64().max(1e-3);
+    let line = progress.line(started.elapsed().as_secs_f64(), sac.updates(), rate);
+    progress::append(&metrics_path, &line)?;
+    save(options, sac, state, &progress)?;
+    stats.publish(values(sac, state, &progress, last_stats, bad));
+    Ok(())
+}
+
+fn save(
+    options: &LearnerOptions,
+    sac: &mut Sac,
+    state: &mut State,
+    progress: &Progress,
+) -> anyhow::Result<()> {
+    state.updates = sac.updates();
+    state.env_steps = progress.env_steps;
+    let t = Instant::now();
+    checkpoint::write(&options.out, sac, state)
+        .with_context(|| format!("writing the checkpoint in {}", options.out.display()))?;
+    tracing::info!(
+        updates = state.updates,
+        seconds = format!("{:.2}", t.elapsed().as_secs_f64()),
+        "checkpoint written"
+    );
+    Ok(())
+}
+
+fn values(
+    sac: &Sac,
+    state: &State,
+    progress: &Progress,
+    last: Option<wsc_models::sac::UpdateStats>,
+    bad_messages: u64,
+) -> std::collections::BTreeMap<String, f64> {
+    let mut v = std::collections::BTreeMap::new();
+    v.insert("updates".into(), sac.updates() as f64);
+    v.insert("policy_version".into(), state.version as f64);
+    v.insert("env_steps".into(), progress.env_steps as f64);
+    v.insert("alpha".into(), sac.alpha());
+    if let Some(s) = last {
+        v.insert("q1_loss".into(), s.q1_loss);
+        v.insert("q2_loss".into(), s.q2_loss);
+        v.insert("policy_loss".into(), s.policy_loss);
+        v.insert("mean_q".into(), s.mean_q);
+    }
+    v.insert("bad_messages".into(), bad_messages as f64);
+    v
+}
