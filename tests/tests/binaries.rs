@@ -90,7 +90,27 @@ fn configurations_print_with_their_defaults() {
     );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
-        text.contains("batch_size = 1024") && text.contains("tau = 0.001"),
+        text.contains("batch_size = 1024")
+            && text.contains("tau = 0.001")
+            && text.contains("precision = \"auto\""),
+        "{text}"
+    );
+    let out = Command::new(workspace_binary("wsc-actor"))
+        .args(["--id", "a", "--vae", "unused", "--goals", "unused.npz"])
+        .arg("--print-config")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("method = \"wsc\"")
+            && text.contains("[actor]")
+            && text.contains("eval_every")
+            && text.contains("[sac]"),
         "{text}"
     );
 }
