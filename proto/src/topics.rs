@@ -93,11 +93,6 @@ impl Topics {
         check_segment("process id", id)?;
         Ok(format!("{}/alive/{role}/{id}", self.prefix))
     }
-
-    /// `wsc/<run>/alive/**`.
-    pub fn all_alive(&self) -> String {
-        format!("{}/alive/**", self.prefix)
-    }
 }
 
 /// A key segment may not contain zenoh's separators or wildcards (`/ * $ ? #`), so we allow a plain

@@ -175,7 +175,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    agent.load_policy_file(&checkpoint.join("policy.safetensors"), updates)?;
+    agent.load_policy_file(
+        &checkpoint.join(wsc_learner::checkpoint::POLICY_FILE),
+        updates,
+    )?;
     tracing::info!(
         updates,
         "evaluating the trained policy on {} goals",
