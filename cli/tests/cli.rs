@@ -530,19 +530,17 @@ fn disentangle_in(dir: &Path, extra: &[&str]) -> Output {
 fn bf16_without_onednn_kernels_is_one_clear_line_and_auto_falls_back_to_fp32() {
     let dir = tempfile::tempdir().unwrap();
     dataset("push1", "20", "50", dir.path());
-    let common = ["--iters", "2", "--eval-every", "2", "--threads", "1"];
     let out = dir.path().join("m");
+    // `wsc disentangle` of the tiny dataset as on an AVX2-only CPU, with `precision` flags (or none).
+    let disentangle = |precision: &[&str]| {
+        let (data, out) = (dir.path().to_str().unwrap(), out.to_str().unwrap());
+        let mut args = vec!["disentangle", "--data", data, "--out", out];
+        args.extend_from_slice(&["--iters", "2", "--eval-every", "2", "--threads", "1"]);
+        args.extend_from_slice(precision);
+        wsc_on_avx2(&args)
+    };
     for flag in ["--bf16", "--precision=bf16"] {
-        let mut args = vec![
-            "disentangle",
-            "--data",
-            dir.path().to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            flag,
-        ];
-        args.extend_from_slice(&common);
-        let o = wsc_on_avx2(&args);
+        let o = disentangle(&[flag]);
         let text = stderr(&o);
         assert_eq!(o.status.code(), Some(1), "{text}");
         let errors: Vec<&str> = text.lines().filter(|l| l.contains("error")).collect();
@@ -556,15 +554,7 @@ fn bf16_without_onednn_kernels_is_one_clear_line_and_auto_falls_back_to_fp32() {
         );
         assert!(!out.exists(), "nothing is written before the check");
     }
-    let mut args = vec![
-        "disentangle",
-        "--data",
-        dir.path().to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(&common);
-    let o = wsc_on_avx2(&args);
+    let o = disentangle(&[]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("chosen=F32"), "{}", stderr(&o));
     assert_eq!(recorded_precisions(&out.join("metrics.jsonl")), ["f32"]);
