@@ -312,14 +312,15 @@ mod tests {
         let native = capabilities
             .iter()
             .any(|c| c == "avx512_bf16" || c == "amx_bf16");
-        let avx512bw = capabilities.iter().any(|c| c == "avx512bw");
+        let avx512bw = capabilities.iter().any(|c| c == "avx512_bw");
         eprintln!(
             "{}: {support:?}; libtorch sees {capabilities:?}",
             model_name()
         );
         match support {
             Bf16Support::Native => assert!(native),
-            Bf16Support::Emulated => assert!(!native),
+            // oneDNN converts with AVX-512 BW (or AVX-NE-CONVERT, which libtorch does not list).
+            Bf16Support::Emulated => assert!(!native, "{capabilities:?}"),
             // Only where the CPU lacks AVX-512 BW, or oneDNN was capped below it.
             Bf16Support::Missing => assert!(
                 !avx512bw || std::env::var_os("ONEDNN_MAX_CPU_ISA").is_some(),

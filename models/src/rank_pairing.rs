@@ -669,6 +669,8 @@ pub fn images_to_tensor(images: &[u8], device: Device) -> Tensor {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     #[test]
     fn traversals_sweep_one_latent_per_row_from_seeded_bases() {
@@ -763,11 +765,29 @@ mod tests {
             )
         };
         let exact = model(Precision::F32);
+        // Every weight, spectral-norm vector and input from one seeded stream, not torch's generator,
+        // which parallel tests share: the same numbers on every run (spectral normalisation makes the
+        // weights' scale irrelevant).
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut uniform = |shape: &[i64], scale: f32| {
+            let n: i64 = shape.iter().product();
+            let v: Vec<f32> = (0..n).map(|_| rng.gen_range(-scale..scale)).collect();
+            Tensor::from_slice(&v).view(shape)
+        };
+        let variables = exact.discriminator_vs.variables();
+        let mut names: Vec<&String> = variables.keys().collect();
+        names.sort();
+        for name in names {
+            let mut v = variables[name].shallow_clone();
+            let values = uniform(&v.size(), 0.1);
+            tch::no_grad(|| v.copy_(&values));
+        }
+        let a = (uniform(&[6, 3, 48, 48], 0.5) + 0.5).contiguous();
+        let b = (uniform(&[6, 3, 48, 48], 0.5) + 0.5).contiguous();
         let bf16 = crate::cpu::bf16_convolutions_or_skip(
             "rank_pairing::bf16_gradients_follow_the_fp32_ones (its bf16 half)",
         );
-        // Copied before either forward pass (whose power iteration moves the stored vectors), not
-        // seeded alike: tests run in parallel and share torch's generator.
+        // Copied before either forward pass, whose power iteration moves the stored vectors.
         let approx = bf16.then(|| {
             let mut approx = model(Precision::Bf16);
             approx
@@ -776,8 +796,6 @@ mod tests {
                 .unwrap();
             approx
         });
-        let a = Tensor::rand([6, 3, 48, 48], (Kind::Float, Device::Cpu));
-        let b = Tensor::rand([6, 3, 48, 48], (Kind::Float, Device::Cpu));
         let y =
             Tensor::from_slice(&[1f32, 0., 0., 1., 1., 1., 0., 0., 1., 0., 0., 1.]).view([6, 2]);
         let grads = |m: &RankPairing| {
@@ -807,13 +825,13 @@ mod tests {
             ((a * b).sum(Kind::Float) / (a.norm() * b.norm())).double_value(&[])
         };
         let bf16 = grads(&approx);
-        // A broken path through the bf16 activations gives a cosine near 0. Rounding alone, over
-        // random initial weights (torch's generator is shared by parallel tests), left single small
-        // bias gradients as low as 0.976 in repeated runs, and all of them together 0.989 to 0.999.
+        // A broken path through the bf16 activations gives a cosine near 0; with these seeded numbers
+        // rounding alone gives 0.9948 at the least per tensor and 0.9996 over all of them (with
+        // torch's shared generator instead, random inits went as low as 0.976).
         for (g32, g16) in fp32.iter().zip(&bf16) {
             let c = cosine(g32, g16);
             assert!(
-                c > 0.95,
+                c > 0.98,
                 "cosine {c} for a gradient of shape {:?}",
                 g32.size()
             );
