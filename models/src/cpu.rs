@@ -8,7 +8,7 @@
 //! is native. The answer comes from libtorch (`csrc/cpu_support.cpp`), so it is what its kernels do,
 //! `ONEDNN_MAX_CPU_ISA` included.
 
-use std::ffi::{c_char, CStr};
+use std::ffi::c_char;
 use std::fmt;
 use std::io::Write;
 use std::str::FromStr;
@@ -51,11 +51,7 @@ impl Bf16Support {
             let error = unsafe { wsc_bf16_support(&mut onednn, &mut avx512_bf16, &mut amx_bf16) };
             if !error.is_null() {
                 // SAFETY: as above, a C string from strdup.
-                let message = unsafe {
-                    let m = CStr::from_ptr(error).to_string_lossy().into_owned();
-                    libc::free(error.cast());
-                    m
-                };
+                let message = unsafe { crate::native::take_string(error) };
                 tracing::warn!(%message, "could not ask libtorch about bf16; taking it as missing");
                 return Bf16Support::Missing;
             }
@@ -333,13 +329,8 @@ mod tests {
         extern "C" {
             fn wsc_cpu_capabilities() -> *mut c_char;
         }
-        // SAFETY: the entry point returns a strdup'd C string, freed here.
-        let names = unsafe {
-            let p = wsc_cpu_capabilities();
-            let s = CStr::from_ptr(p).to_string_lossy().into_owned();
-            libc::free(p.cast());
-            s
-        };
+        // SAFETY: the entry point returns a strdup'd C string, which take_string frees.
+        let names = unsafe { crate::native::take_string(wsc_cpu_capabilities()) };
         names.split(',').map(str::to_owned).collect()
     }
 }

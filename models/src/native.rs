@@ -39,11 +39,20 @@ pub(crate) unsafe fn run(what: &str, call: impl FnOnce() -> *mut c_char) {
     let error = call();
     if !error.is_null() {
         // SAFETY: by the conventions, a non-null result is a C string from strdup.
-        let message = unsafe {
-            let message = CStr::from_ptr(error).to_string_lossy().into_owned();
-            libc::free(error.cast());
-            message
-        };
+        let message = unsafe { take_string(error) };
         panic!("{what}: {message}");
+    }
+}
+
+/// The text of a C string an entry point made with `strdup`, which is then freed.
+///
+/// # Safety
+/// `text` must be a non-null, NUL-terminated string from `strdup` that nothing else frees.
+pub(crate) unsafe fn take_string(text: *mut c_char) -> String {
+    // SAFETY: as the caller promises.
+    unsafe {
+        let owned = CStr::from_ptr(text).to_string_lossy().into_owned();
+        libc::free(text.cast());
+        owned
     }
 }
