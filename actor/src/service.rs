@@ -4,7 +4,7 @@
 //! goal image and reports the true goal distance in its stats. [`serve`] is the whole service:
 //! `wsc-actor` parses flags into [`ActorOptions`] and calls it.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -12,11 +12,14 @@ use anyhow::{bail, Context};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use wsc_envs::{Env, Task};
+use wsc_node::declare::declared;
+use wsc_node::network::Mode;
 use wsc_node::query::{ask, Answer};
 use wsc_node::shutdown::Shutdown;
 use wsc_node::stats::StatsPublisher;
 use wsc_node::waiting::WaitLog;
 use wsc_proto::messages::{ActorId, Admission, Episode, Weights};
+use wsc_proto::stats::{ActorStats, EvalTotals, RoleStats};
 use wsc_proto::topics::{Role, Topics};
 use wsc_proto::WireMessage;
 use zenoh::handlers::RingChannel;
@@ -49,7 +52,7 @@ pub fn serve(options: &ActorOptions, shutdown: &Shutdown) -> anyhow::Result<()> 
     let epoch = next_epoch(&options.state_dir, &options.id)?;
     tracing::info!(id = options.id, epoch, task = task.name, %method, "actor starting");
 
-    let session = options.network.open("client")?;
+    let session = options.network.open(Mode::Client)?;
     let result = serve_on(
         &session,
         options,
@@ -127,9 +130,7 @@ impl GoalImages {
 struct Totals {
     env_steps: u64,
     episodes: u64,
-    eval_episodes: u64,
-    eval_final_distance_sum: f64,
-    eval_mean_distance_sum: f64,
+    eval: EvalTotals,
     last_eval_final_distance: Option<f32>,
     recent_latent_distance: VecDeque<f32>,
     bad_weights: u64,
@@ -190,17 +191,23 @@ fn serve_on(
 ) -> anyhow::Result<()> {
     let config: &ActorConfig = &options.actor;
     let task = env.task();
-    let publisher = session
-        .declare_publisher(episodes_key.to_string())
-        .congestion_control(CongestionControl::Block)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("declaring {episodes_key}: {e}"))?;
+    let publisher = declared(
+        "the episode publisher",
+        episodes_key,
+        session
+            .declare_publisher(episodes_key.to_string())
+            .congestion_control(CongestionControl::Block)
+            .wait(),
+    )?;
     // Latest-wins: a slow actor never holds up the learner's broadcast.
-    let weights = session
-        .declare_subscriber(topics.weights())
-        .with(RingChannel::new(1))
-        .wait()
-        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", topics.weights()))?;
+    let weights = declared(
+        "the weights subscriber",
+        &topics.weights(),
+        session
+            .declare_subscriber(topics.weights())
+            .with(RingChannel::new(1))
+            .wait(),
+    )?;
     let mut stats = StatsPublisher::declare(
         session,
         topics,
@@ -220,7 +227,7 @@ fn serve_on(
     while !shutdown.requested() && options.max_episodes.is_none_or(|m| totals.episodes < m) {
         // At the top, so an actor that waits (for weights or admission) still reports.
         if stats.due() {
-            stats.publish(values(&totals, agent, epoch, started));
+            stats.publish(actor_stats(&totals, agent, epoch, started));
         }
         while let Ok(Some(sample)) = weights.try_recv() {
             let w = Weights::decode(&sample.payload().to_bytes()).map_err(|e| e.to_string());
@@ -293,15 +300,15 @@ fn serve_on(
             })? {
                 let (last, mean) = (r.final_goal_distance, r.mean_goal_distance);
                 if let (Some(last), Some(mean)) = (last, mean) {
-                    totals.eval_episodes += 1;
-                    totals.eval_final_distance_sum += f64::from(last);
-                    totals.eval_mean_distance_sum += f64::from(mean);
+                    totals.eval.episodes += 1;
+                    totals.eval.final_distance_sum += f64::from(last);
+                    totals.eval.mean_distance_sum += f64::from(mean);
                     totals.last_eval_final_distance = Some(last);
                 }
             }
         }
     }
-    stats.publish(values(&totals, agent, epoch, started));
+    stats.publish(actor_stats(&totals, agent, epoch, started));
     tracing::info!(
         episodes = totals.episodes,
         env_steps = totals.env_steps,
@@ -344,29 +351,20 @@ fn to_message(
     }
 }
 
-fn values(t: &Totals, agent: &Agent, epoch: u32, started: Instant) -> BTreeMap<String, f64> {
-    let mut v = BTreeMap::new();
+fn actor_stats(t: &Totals, agent: &Agent, epoch: u32, started: Instant) -> RoleStats {
     let elapsed = started.elapsed().as_secs_f64().max(1e-3);
-    v.insert("epoch".into(), f64::from(epoch));
-    v.insert("env_steps".into(), t.env_steps as f64);
-    v.insert("episodes".into(), t.episodes as f64);
-    v.insert("env_steps_per_s".into(), t.env_steps as f64 / elapsed);
-    v.insert(
-        "policy_version".into(),
-        agent.policy_version().map_or(-1.0, |x| x as f64),
-    );
-    v.insert("weights_updates".into(), t.weights_updates as f64);
-    v.insert("bad_messages".into(), t.bad_weights as f64);
-    v.insert("eval_episodes".into(), t.eval_episodes as f64);
-    v.insert("eval_final_distance_sum".into(), t.eval_final_distance_sum);
-    v.insert("eval_mean_distance_sum".into(), t.eval_mean_distance_sum);
-    if let Some(d) = t.last_eval_final_distance {
-        v.insert("eval_final_distance".into(), f64::from(d));
-    }
-    if !t.recent_latent_distance.is_empty() {
-        let n = t.recent_latent_distance.len() as f64;
-        let sum: f32 = t.recent_latent_distance.iter().sum();
-        v.insert("latent_distance_final".into(), f64::from(sum) / n);
-    }
-    v
+    let recent = &t.recent_latent_distance;
+    RoleStats::Actor(ActorStats {
+        epoch,
+        env_steps: t.env_steps,
+        episodes: t.episodes,
+        env_steps_per_s: t.env_steps as f64 / elapsed,
+        policy_version: agent.policy_version(),
+        weights_updates: t.weights_updates,
+        bad_messages: t.bad_weights,
+        eval: t.eval,
+        last_eval_final_distance: t.last_eval_final_distance.map(f64::from),
+        latent_distance_final: (!recent.is_empty())
+            .then(|| f64::from(recent.iter().sum::<f32>()) / recent.len() as f64),
+    })
 }

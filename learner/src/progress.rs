@@ -8,30 +8,29 @@ use std::fs;
 use std::io::Write;
 use std::path::Path;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use wsc_models::sac::UpdateStats;
-use wsc_proto::stats::StatsRecord;
+use wsc_proto::stats::{EvalTotals, RoleStats, StatsRecord};
 
+/// An actor's evaluation totals in one epoch.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct EvalTotals {
-    epoch: f64,
-    episodes: f64,
-    final_sum: f64,
-    mean_sum: f64,
+struct EpochTotals {
+    epoch: u32,
+    totals: EvalTotals,
 }
 
 #[derive(Debug, Default)]
 pub struct Progress {
-    latest: HashMap<String, EvalTotals>,
-    logged: HashMap<String, EvalTotals>,
+    latest: HashMap<String, EpochTotals>,
+    logged: HashMap<String, EpochTotals>,
     latent_distance: HashMap<String, f64>,
     losses: Vec<UpdateStats>,
     /// The replay's inserted-transition count, from batches and from its stats.
     pub env_steps: u64,
 }
 
-/// One line of `metrics.jsonl`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// One line of `metrics.jsonl`, written by the learner and read back by `wsc eval`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Line {
     pub wall_s: f64,
     pub env_steps: u64,
@@ -66,53 +65,47 @@ impl Progress {
 
     /// Takes in a stats record from another process.
     pub fn observe(&mut self, r: &StatsRecord) {
-        let get = |k: &str| r.values.get(k).copied();
-        match r.role.as_str() {
-            "actor" => {
-                if let (Some(epoch), Some(episodes), Some(final_sum), Some(mean_sum)) = (
-                    get("epoch"),
-                    get("eval_episodes"),
-                    get("eval_final_distance_sum"),
-                    get("eval_mean_distance_sum"),
-                ) {
-                    self.latest.insert(
-                        r.id.clone(),
-                        EvalTotals {
-                            epoch,
-                            episodes,
-                            final_sum,
-                            mean_sum,
-                        },
-                    );
-                }
-                if let Some(d) = get("latent_distance_final") {
+        match &r.stats {
+            RoleStats::Actor(a) => {
+                let now = EpochTotals {
+                    epoch: a.epoch,
+                    totals: a.eval,
+                };
+                self.latest.insert(r.id.clone(), now);
+                if let Some(d) = a.latent_distance_final {
                     self.latent_distance.insert(r.id.clone(), d);
                 }
             }
-            "replay" => {
-                if let Some(n) = get("inserted_transitions") {
-                    self.env_steps = self.env_steps.max(n as u64);
-                }
+            RoleStats::Replay(replay) => {
+                self.env_steps = self.env_steps.max(replay.inserted_transitions);
             }
-            _ => {}
+            RoleStats::Learner(_) => {}
         }
     }
 
     /// The next line, resetting the per-line accumulators.
     pub fn line(&mut self, wall_s: f64, updates: u64, updates_per_s: f64) -> Line {
-        let (mut episodes, mut final_sum, mut mean_sum) = (0.0, 0.0, 0.0);
+        let (mut episodes, mut final_sum, mut mean_sum) = (0u64, 0.0, 0.0);
+        let mut logged = HashMap::new();
         for (id, now) in &self.latest {
             let before = self
                 .logged
                 .get(id)
                 .filter(|b| b.epoch == now.epoch)
-                .copied()
+                .map(|b| b.totals)
                 .unwrap_or_default();
-            episodes += now.episodes - before.episodes;
-            final_sum += now.final_sum - before.final_sum;
-            mean_sum += now.mean_sum - before.mean_sum;
+            // A record that arrives out of order counts nothing rather than a negative number, and the
+            // totals already counted stay the reference.
+            if now.totals.episodes < before.episodes {
+                logged.insert(id.clone(), self.logged[id]);
+                continue;
+            }
+            logged.insert(id.clone(), *now);
+            episodes += now.totals.episodes - before.episodes;
+            final_sum += now.totals.final_distance_sum - before.final_distance_sum;
+            mean_sum += now.totals.mean_distance_sum - before.mean_distance_sum;
         }
-        self.logged = self.latest.clone();
+        self.logged = logged;
         let mean = |f: fn(&UpdateStats) -> f64, v: &[UpdateStats]| {
             (!v.is_empty()).then(|| v.iter().map(f).sum::<f64>() / v.len() as f64)
         };
@@ -127,9 +120,9 @@ impl Progress {
             policy_loss: mean(|s| s.policy_loss, l),
             alpha: mean(|s| s.alpha, l),
             mean_q: mean(|s| s.mean_q, l),
-            eval_episodes: episodes.max(0.0) as u64,
-            eval_final_distance: (episodes > 0.0).then(|| final_sum / episodes),
-            eval_mean_distance: (episodes > 0.0).then(|| mean_sum / episodes),
+            eval_episodes: episodes,
+            eval_final_distance: (episodes > 0).then(|| final_sum / episodes as f64),
+            eval_mean_distance: (episodes > 0).then(|| mean_sum / episodes as f64),
             latent_distance_final: (!self.latent_distance.is_empty()).then(|| {
                 self.latent_distance.values().sum::<f64>() / self.latent_distance.len() as f64
             }),
@@ -137,6 +130,20 @@ impl Progress {
         self.losses.clear();
         line
     }
+}
+
+/// The lines of a `metrics.jsonl`; an error names the file and the line that does not read as a [`Line`].
+pub fn read(path: &Path) -> anyhow::Result<Vec<Line>> {
+    use anyhow::Context;
+    let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l)
+                .with_context(|| format!("{} line {}: not a metrics line", path.display(), i + 1))
+        })
+        .collect()
 }
 
 pub fn append(path: &Path, line: &Line) -> std::io::Result<()> {
@@ -152,39 +159,45 @@ pub fn append(path: &Path, line: &Line) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::collections::BTreeMap;
+    use wsc_proto::stats::ActorStats;
 
-    fn actor(id: &str, epoch: f64, episodes: f64, final_sum: f64) -> StatsRecord {
-        let mut values = BTreeMap::new();
-        values.insert("epoch".into(), epoch);
-        values.insert("eval_episodes".into(), episodes);
-        values.insert("eval_final_distance_sum".into(), final_sum);
-        values.insert("eval_mean_distance_sum".into(), final_sum * 2.0);
-        StatsRecord {
-            role: "actor".into(),
-            id: id.into(),
-            protocol_version: 2,
-            unix_time: 0.0,
-            values,
-        }
+    fn actor(id: &str, epoch: u32, episodes: u64, final_sum: f64) -> StatsRecord {
+        let stats = ActorStats {
+            epoch,
+            eval: EvalTotals {
+                episodes,
+                final_distance_sum: final_sum,
+                mean_distance_sum: final_sum * 2.0,
+            },
+            ..Default::default()
+        };
+        StatsRecord::new(id, 0.0, RoleStats::Actor(stats))
     }
 
     #[test]
     fn evaluation_means_count_only_new_episodes_and_restarts_from_zero() {
         let mut p = Progress::default();
-        p.observe(&actor("a", 0.0, 2.0, 0.2));
-        p.observe(&actor("b", 0.0, 1.0, 0.3));
+        p.observe(&actor("a", 0, 2, 0.2));
+        p.observe(&actor("b", 0, 1, 0.3));
         let l = p.line(1.0, 0, 0.0);
         assert_eq!(l.eval_episodes, 3);
         assert!((l.eval_final_distance.unwrap() - 0.5 / 3.0).abs() < 1e-12);
         // a adds one episode at distance 0.1; b restarted (epoch 1) and has one at 0.4.
-        p.observe(&actor("a", 0.0, 3.0, 0.3));
-        p.observe(&actor("b", 1.0, 1.0, 0.4));
+        p.observe(&actor("a", 0, 3, 0.3));
+        p.observe(&actor("b", 1, 1, 0.4));
         let l = p.line(2.0, 0, 0.0);
         assert_eq!(l.eval_episodes, 2);
         assert!((l.eval_final_distance.unwrap() - 0.25).abs() < 1e-12);
         assert!((l.eval_mean_distance.unwrap() - 0.5).abs() < 1e-12);
         let l = p.line(3.0, 0, 0.0);
         assert_eq!((l.eval_episodes, l.eval_final_distance), (0, None));
+        // An older record of a arriving late counts nothing, and a's next record counts only its new
+        // episode.
+        p.observe(&actor("a", 0, 2, 0.2));
+        assert_eq!(p.line(4.0, 0, 0.0).eval_episodes, 0);
+        p.observe(&actor("a", 0, 4, 0.5));
+        let l = p.line(5.0, 0, 0.0);
+        assert_eq!(l.eval_episodes, 1);
+        assert!((l.eval_final_distance.unwrap() - 0.2).abs() < 1e-12);
     }
 }

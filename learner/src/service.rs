@@ -9,11 +9,13 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use wsc_envs::Task;
 use wsc_models::sac::Sac;
+use wsc_node::declare::declared;
+use wsc_node::network::Mode;
 use wsc_node::shutdown::Shutdown;
-use wsc_node::stats::StatsPublisher;
+use wsc_node::stats::{StatsPublisher, StatsWatcher};
 use wsc_node::waiting::WaitLog;
 use wsc_proto::messages::SampleRequest;
-use wsc_proto::stats::StatsRecord;
+use wsc_proto::stats::{LearnerStats, Losses, RoleStats};
 use wsc_proto::topics::{Role, Topics};
 use wsc_proto::WireMessage;
 use zenoh::qos::CongestionControl;
@@ -74,7 +76,7 @@ pub fn serve(options: &LearnerOptions, shutdown: &Shutdown) -> anyhow::Result<()
         None => tracing::info!("no checkpoint in {}: starting fresh", options.out.display()),
     }
 
-    let session = options.network.open("client")?;
+    let session = options.network.open(Mode::Client)?;
     let result = serve_on(&session, options, &topics, &mut sac, &mut state, shutdown);
     wsc_node::network::close(session);
     result
@@ -93,14 +95,17 @@ fn serve_on(
 ) -> anyhow::Result<()> {
     let config: &LearnerConfig = &options.learner;
     let weights_key = topics.weights();
-    let publisher = session
-        .declare_publisher(weights_key.clone())
-        .congestion_control(CongestionControl::Block)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("declaring {weights_key}: {e}"))?;
+    let publisher = declared(
+        "the weights publisher",
+        &weights_key,
+        session
+            .declare_publisher(weights_key.clone())
+            .congestion_control(CongestionControl::Block)
+            .wait(),
+    )?;
     let latest: Latest = Arc::new(Mutex::new(Arc::new(Vec::new())));
     let answer = latest.clone();
-    let _weights_queryable = session
+    let weights_queryable = session
         .declare_queryable(weights_key.clone())
         .callback(move |query| {
             // Cheap: an Arc clone under the lock, the reply outside it.
@@ -111,12 +116,9 @@ fn serve_on(
                     .wait();
             }
         })
-        .wait()
-        .map_err(|e| anyhow::anyhow!("declaring the {weights_key} queryable: {e}"))?;
-    let others = session
-        .declare_subscriber(topics.all_stats())
-        .wait()
-        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", topics.all_stats()))?;
+        .wait();
+    let _weights_queryable = declared("the weights queryable", &weights_key, weights_queryable)?;
+    let others = StatsWatcher::subscribe(session, Some(topics))?;
     let mut stats = StatsPublisher::declare(
         session,
         topics,
@@ -177,10 +179,8 @@ fn serve_on(
         if shutdown.requested() {
             break Ok(());
         }
-        while let Ok(Some(sample)) = others.try_recv() {
-            if let Ok(r) = StatsRecord::from_json(&sample.payload().to_bytes()) {
-                progress.observe(&r);
-            }
+        for seen in others.snapshot().values() {
+            progress.observe(&seen.record);
         }
         if options.budget.is_some_and(|b| progress.env_steps >= b) {
             stop_reason = "env-step budget reached";
@@ -249,14 +249,17 @@ fn serve_on(
             let bad = prefetcher
                 .bad_replies
                 .load(std::sync::atomic::Ordering::Relaxed);
-            let mut v = values(sac, state, &progress, last_stats, bad);
             let dt = rate_mark.0.elapsed().as_secs_f64().max(1e-3);
-            v.insert(
-                "updates_per_s".into(),
-                (sac.updates() - rate_mark.1) as f64 / dt,
-            );
+            let rate = (sac.updates() - rate_mark.1) as f64 / dt;
+            stats.publish(learner_stats(
+                sac,
+                state,
+                &progress,
+                last_stats,
+                bad,
+                Some(rate),
+            ));
             rate_mark = (Instant::now(), sac.updates());
-            stats.publish(v);
         }
         if last_checkpoint.elapsed() >= checkpoint_every {
             save(options, sac, state, &progress)?;
@@ -276,7 +279,7 @@ fn serve_on(
     let line = progress.line(started.elapsed().as_secs_f64(), sac.updates(), rate);
     progress::append(&metrics_path, &line)?;
     save(options, sac, state, &progress)?;
-    stats.publish(values(sac, state, &progress, last_stats, bad));
+    stats.publish(learner_stats(sac, state, &progress, last_stats, bad, None));
     Ok(())
 }
 
@@ -299,24 +302,26 @@ fn save(
     Ok(())
 }
 
-fn values(
+fn learner_stats(
     sac: &Sac,
     state: &State,
     progress: &Progress,
     last: Option<wsc_models::sac::UpdateStats>,
     bad_messages: u64,
-) -> std::collections::BTreeMap<String, f64> {
-    let mut v = std::collections::BTreeMap::new();
-    v.insert("updates".into(), sac.updates() as f64);
-    v.insert("policy_version".into(), state.version as f64);
-    v.insert("env_steps".into(), progress.env_steps as f64);
-    v.insert("alpha".into(), sac.alpha());
-    if let Some(s) = last {
-        v.insert("q1_loss".into(), s.q1_loss);
-        v.insert("q2_loss".into(), s.q2_loss);
-        v.insert("policy_loss".into(), s.policy_loss);
-        v.insert("mean_q".into(), s.mean_q);
-    }
-    v.insert("bad_messages".into(), bad_messages as f64);
-    v
+    updates_per_s: Option<f64>,
+) -> RoleStats {
+    RoleStats::Learner(LearnerStats {
+        updates: sac.updates(),
+        updates_per_s,
+        policy_version: state.version,
+        env_steps: progress.env_steps,
+        alpha: sac.alpha(),
+        losses: last.map(|s| Losses {
+            q1: s.q1_loss,
+            q2: s.q2_loss,
+            policy: s.policy_loss,
+            mean_q: s.mean_q,
+        }),
+        bad_messages,
+    })
 }

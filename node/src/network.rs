@@ -26,10 +26,35 @@ pub enum NetworkError {
          `deploy/compose up`) running there?"
     )]
     Open {
-        mode: String,
+        mode: Mode,
         endpoints: String,
         reason: String,
     },
+}
+
+/// How a process takes part in the zenoh network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Every service, tool and test: connects to a router.
+    Client,
+    /// `wsc router`: listens, routes, holds no state.
+    Router,
+}
+
+impl Mode {
+    /// The name zenoh's configuration uses.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Client => "client",
+            Mode::Router => "router",
+        }
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 /// Network flags shared by every wsc binary.
@@ -60,8 +85,8 @@ impl NetworkArgs {
         }
     }
 
-    /// The zenoh configuration for a process in `mode` ("client" or "router").
-    pub fn config(&self, mode: &str) -> Result<Config, NetworkError> {
+    /// The zenoh configuration for a process in `mode`.
+    pub fn config(&self, mode: Mode) -> Result<Config, NetworkError> {
         let mut config = match &self.zenoh_config {
             Some(path) => Config::from_file(path).map_err(|e| NetworkError::ConfigFile {
                 path: path.clone(),
@@ -74,9 +99,9 @@ impl NetworkArgs {
                 c
             }
         };
-        set(&mut config, "mode", &json_string(mode))?;
+        set(&mut config, "mode", &json_string(mode.as_str()))?;
         let mut connect = self.connect.clone();
-        if connect.is_empty() && self.zenoh_config.is_none() && mode == "client" {
+        if connect.is_empty() && self.zenoh_config.is_none() && mode == Mode::Client {
             connect.push(DEFAULT_ENDPOINT.to_string());
         }
         if !connect.is_empty() {
@@ -95,12 +120,12 @@ impl NetworkArgs {
     }
 
     /// Opens the session, logging where it connects.
-    pub fn open(&self, mode: &str) -> Result<Session, NetworkError> {
+    pub fn open(&self, mode: Mode) -> Result<Session, NetworkError> {
         let config = self.config(mode)?;
         let endpoints = if self.connect.is_empty() && self.listen.is_empty() {
             match &self.zenoh_config {
                 Some(p) => format!("the endpoints in {}", p.display()),
-                None if mode == "client" => DEFAULT_ENDPOINT.to_string(),
+                None if mode == Mode::Client => DEFAULT_ENDPOINT.to_string(),
                 None => "no endpoint".to_string(),
             }
         } else {
@@ -108,9 +133,9 @@ impl NetworkArgs {
                 .concat()
                 .join(", ")
         };
-        tracing::info!(mode, endpoints, "opening zenoh session");
+        tracing::info!(%mode, endpoints, "opening zenoh session");
         zenoh::open(config).wait().map_err(|e| NetworkError::Open {
-            mode: mode.to_string(),
+            mode,
             endpoints,
             reason: e.to_string(),
         })

@@ -80,6 +80,8 @@ pub enum DecodeError {
     Malformed { kind: &'static str, reason: String },
     #[error("invalid {kind}: {reason}")]
     Invalid { kind: &'static str, reason: String },
+    #[error("stats schema version {got}, but this build reads {expected}")]
+    StatsSchema { got: u16, expected: u16 },
 }
 
 /// A message type that travels as a framed bincode body.

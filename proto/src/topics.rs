@@ -14,10 +14,12 @@ pub enum KeyError {
         value: String,
         ch: char,
     },
+    #[error("unknown process role {value:?}; roles are actor, replay, learner and monitor")]
+    UnknownRole { value: String },
 }
 
 /// Process roles, as they appear in stats and liveliness keys.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Role {
     Actor,
     Replay,
@@ -32,6 +34,55 @@ impl fmt::Display for Role {
             Role::Replay => "replay",
             Role::Learner => "learner",
             Role::Monitor => "monitor",
+        })
+    }
+}
+
+impl std::str::FromStr for Role {
+    type Err = KeyError;
+
+    fn from_str(s: &str) -> Result<Self, KeyError> {
+        Ok(match s {
+            "actor" => Role::Actor,
+            "replay" => Role::Replay,
+            "learner" => Role::Learner,
+            "monitor" => Role::Monitor,
+            other => {
+                return Err(KeyError::UnknownRole {
+                    value: other.to_string(),
+                })
+            }
+        })
+    }
+}
+
+/// Who a stats or liveliness key belongs to: `wsc/<run>/<kind>/<role>/<id>`.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct ProcessKey {
+    pub run: String,
+    pub role: Role,
+    pub id: String,
+}
+
+impl ProcessKey {
+    /// Reads `wsc/<run>/<kind>/<role>/<id>`; `None` for any other key.
+    pub fn parse(key: &str, kind: &str) -> Option<Self> {
+        let mut parts = key.split('/');
+        let (Some("wsc"), Some(run), Some(k), Some(role), Some(id), None) = (
+            parts.next(),
+            parts.next(),
+            parts.next(),
+            parts.next(),
+            parts.next(),
+            parts.next(),
+        ) else {
+            return None;
+        };
+        (k == kind).then_some(())?;
+        Some(Self {
+            run: run.to_string(),
+            role: role.parse().ok()?,
+            id: id.to_string(),
         })
     }
 }
@@ -117,6 +168,26 @@ fn check_segment(what: &'static str, value: &str) -> Result<(), KeyError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn process_keys_read_back_what_the_builders_write() {
+        let t = Topics::new("exp-1").unwrap();
+        let key = t.stats(Role::Actor, "wsc-0").unwrap();
+        assert_eq!(
+            ProcessKey::parse(&key, "stats"),
+            Some(ProcessKey {
+                run: "exp-1".into(),
+                role: Role::Actor,
+                id: "wsc-0".into()
+            })
+        );
+        assert_eq!(ProcessKey::parse(&key, "alive"), None);
+        assert_eq!(ProcessKey::parse("wsc/exp-1/stats/router/r", "stats"), None);
+        assert_eq!(
+            ProcessKey::parse("wsc/exp-1/stats/actor/a/b", "stats"),
+            None
+        );
+    }
 
     #[test]
     fn keys_are_scoped_by_run() {

@@ -267,18 +267,22 @@ fn inconsistent_shapes_are_invalid() {
 
 #[test]
 fn stats_are_plain_json() {
-    use wsc_proto::stats::StatsRecord;
-    let mut s = StatsRecord {
-        role: "actor".into(),
-        id: "0".into(),
-        protocol_version: PROTOCOL_VERSION,
-        unix_time: 1.5,
-        values: Default::default(),
-    };
-    s.values.insert("env_steps_per_s".into(), 812.0);
+    use wsc_proto::stats::{ActorStats, RoleStats, StatsRecord};
+    let s = StatsRecord::new(
+        "0",
+        1.5,
+        RoleStats::Actor(ActorStats {
+            env_steps_per_s: 812.0,
+            policy_version: Some(3),
+            ..Default::default()
+        }),
+    );
     let json = s.to_json();
     let v: serde_json::Value = serde_json::from_slice(&json).unwrap();
+    assert_eq!(v["role"], "actor");
+    assert_eq!(v["protocol_version"], PROTOCOL_VERSION);
     assert_eq!(v["values"]["env_steps_per_s"], 812.0);
+    assert_eq!(v["values"]["eval"]["episodes"], 0);
     assert_eq!(StatsRecord::from_json(&json).unwrap(), s);
     assert!(StatsRecord::from_json(b"{").is_err());
 }

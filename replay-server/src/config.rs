@@ -2,7 +2,27 @@
 //! steps of batch 1024 per env step, 10k warm-up steps); `deploy/compose` passes a smaller file for the
 //! short default run.
 
+use std::path::PathBuf;
+
 use serde::{Deserialize, Serialize};
+use wsc_node::method::Method;
+use wsc_node::network::NetworkArgs;
+
+/// Everything [`crate::service::serve`] needs: what `wsc-replay` builds from its flags and the run file.
+#[derive(Debug, Clone)]
+pub struct ReplayOptions {
+    /// Run name: every key is under `wsc/<run>/`.
+    pub run: String,
+    /// Task name (`wsc envs` lists them): decides the relabelling fractions and the episode length.
+    pub task: String,
+    /// Directory of the checkpoint (`replay.ckpt`); restored from on start when present.
+    pub state_dir: PathBuf,
+    /// This server's id in its stats key.
+    pub id: String,
+    pub method: Method,
+    pub replay: ReplayConfig,
+    pub network: NetworkArgs,
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

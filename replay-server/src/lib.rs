@@ -5,11 +5,14 @@
 //! * [`store`]: episodes stored once per step up to a capacity in transitions, oldest evicted first.
 //! * [`relabel`]: WSC goal relabelling at sample time and the batch it produces.
 //! * [`checkpoint`]: the on-disk snapshot of episodes, counters and sampler state.
-//! * [`server`]: the zenoh side: episode subscriber, sample and admission queryables, stats.
+//! * [`replay`]: the server's state ([`replay::Replay`]): store, limiter, relabeller and counters.
+//! * [`service`]: [`service::serve`], the whole service: episode subscriber, sample and admission
+//!   queryables, stats and checkpoints.
 
 pub mod checkpoint;
 pub mod config;
 pub mod limiter;
 pub mod relabel;
-pub mod server;
+pub mod replay;
+pub mod service;
 pub mod store;

@@ -1,18 +1,15 @@
-//! `wsc-replay`: stores the actors' episodes, relabels goals WSC-style at sample time and serves
-//! batches to the learner, under a samples-per-insert rate limiter. See the crate documentation.
+//! `wsc-replay`: flags and the run file become [`ReplayOptions`], and [`wsc_replay::service::serve`]
+//! is the service.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
 use clap::Parser;
-use wsc_envs::Task;
 use wsc_node::network::NetworkArgs;
 use wsc_node::shutdown::Shutdown;
-use wsc_proto::topics::Topics;
-use wsc_replay::config::ReplayConfig;
-use wsc_replay::server::{serve, Replay, ServeOptions};
+use wsc_replay::config::{ReplayConfig, ReplayOptions};
+use wsc_replay::service::serve;
 
 /// The replay server of a wsc run.
 #[derive(Debug, Parser)]
@@ -34,7 +31,7 @@ struct Args {
     /// Process id in stats and liveliness keys.
     #[arg(long, default_value = "replay")]
     id: String,
-    /// Print the effective configuration as TOML and exit.
+    /// Print the effective `method` and [replay] configuration as TOML and exit.
     #[arg(long)]
     print_config: bool,
     #[command(flatten)]
@@ -47,11 +44,12 @@ fn main() -> ExitCode {
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
-    let config: ReplayConfig =
+    let replay: ReplayConfig =
         wsc_node::config_file::load_section(args.config.as_deref(), "replay")?;
     let method = wsc_node::method::load(args.config.as_deref())?;
     if args.print_config {
-        // The printout is itself a valid run configuration file.
+        // The printout is itself a valid run file: [replay] has tables of its own, so it is printed
+        // as one document rather than section by section.
         #[derive(serde::Serialize)]
         struct RunFile<'a> {
             method: wsc_node::method::Method,
@@ -59,38 +57,20 @@ fn run(args: Args) -> anyhow::Result<()> {
         }
         let file = RunFile {
             method,
-            replay: &config,
+            replay: &replay,
         };
         print!("{}", wsc_node::config_file::to_toml(&file));
         return Ok(());
     }
-    let task = Task::by_name(&args.task)?;
-    let topics = Topics::new(&args.run)?;
-    let shutdown = Shutdown::install().context("installing signal handlers")?;
-    let mut replay = Replay::new(task, method, config)?;
-    tracing::info!(%method, task = task.name, "relabelling goals for");
-    if replay.restore(&args.state_dir)? {
-        let c = replay.counters();
-        tracing::info!(
-            stored = replay.stored_transitions(),
-            inserted = c.inserted_transitions,
-            sampled = c.limiter.samples,
-            "restored the replay checkpoint from {}",
-            args.state_dir.display()
-        );
-    } else {
-        tracing::info!(
-            "no checkpoint in {}: starting empty",
-            args.state_dir.display()
-        );
-    }
-    let session = args.network.open("client")?;
-    let options = ServeOptions {
-        topics,
-        id: args.id,
+    let options = ReplayOptions {
+        run: args.run,
+        task: args.task,
         state_dir: args.state_dir,
+        id: args.id,
+        method,
+        replay,
+        network: args.network,
     };
-    let result = serve(&session, Arc::new(Mutex::new(replay)), &options, &shutdown);
-    wsc_node::network::close(session);
-    result
+    let shutdown = Shutdown::install().context("installing signal handlers")?;
+    serve(&options, &shutdown)
 }

@@ -7,16 +7,17 @@
 //! * [`StatsWatch`]: a real zenoh client that collects every process's stats records.
 //! * [`free_port`] and [`wait_until`]: loopback ports and polling with a deadline and a reason.
 
-use std::collections::HashMap;
 use std::fs;
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use wsc_proto::stats::StatsRecord;
-use zenoh::{Session, Wait};
+use wsc_node::network::Mode;
+use wsc_node::stats::StatsWatcher;
+use wsc_proto::stats::{ActorStats, LearnerStats, ReplayStats};
+use wsc_proto::topics::Role;
+use zenoh::Session;
 
 /// Path of a workspace binary in the same target profile as this test.
 pub fn workspace_binary(name: &str) -> PathBuf {
@@ -245,58 +246,75 @@ impl Phase1 {
     }
 }
 
-/// Latest stats record per `<role>/<id>` of one run, collected by a zenoh client.
+/// The latest stats of every process of one run, seen by a zenoh client of the test's router.
 pub struct StatsWatch {
     pub session: Session,
-    latest: Arc<Mutex<HashMap<String, StatsRecord>>>,
-    _subscriber: zenoh::pubsub::Subscriber<()>,
+    watcher: StatsWatcher,
 }
 
 impl StatsWatch {
     pub fn connect(endpoint: &str, run: &str) -> Self {
         let session = wsc_node::network::NetworkArgs::client_of(endpoint)
-            .open("client")
+            .open(Mode::Client)
             .expect("test client session");
-        let latest = Arc::new(Mutex::new(HashMap::new()));
-        let sink = latest.clone();
-        let key = wsc_proto::topics::Topics::new(run).unwrap().all_stats();
-        let subscriber = session
-            .declare_subscriber(key)
-            .callback(move |sample| {
-                if let Ok(r) = StatsRecord::from_json(&sample.payload().to_bytes()) {
-                    sink.lock()
-                        .unwrap()
-                        .insert(format!("{}/{}", r.role, r.id), r);
-                }
-            })
-            .wait()
-            .expect("stats subscriber");
-        Self {
-            session,
-            latest,
-            _subscriber: subscriber,
-        }
+        let topics = wsc_proto::topics::Topics::new(run).unwrap();
+        let watcher = StatsWatcher::subscribe(&session, Some(&topics)).expect("stats watcher");
+        Self { session, watcher }
     }
 
-    /// The latest value `key` of process `who` ("replay/replay", "actor/actor-0", ...).
-    pub fn value(&self, who: &str, key: &str) -> Option<f64> {
-        self.latest
-            .lock()
-            .unwrap()
-            .get(who)
-            .and_then(|r| r.values.get(key).copied())
+    /// The replay's latest stats (id `replay`).
+    pub fn replay(&self) -> Option<ReplayStats> {
+        self.watcher
+            .latest(Role::Replay, "replay")?
+            .replay()
+            .cloned()
     }
 
-    /// Waits until `who` reports `key >= at_least`; returns the value.
-    pub fn wait_for(&self, who: &str, key: &str, at_least: f64, timeout: Duration) -> f64 {
-        wait_until(
-            &format!("{who} to report {key} >= {at_least}"),
-            timeout,
-            || self.value(who, key).filter(|&v| v >= at_least),
-        )
+    /// The learner's latest stats (id `learner`).
+    pub fn learner(&self) -> Option<LearnerStats> {
+        self.watcher
+            .latest(Role::Learner, "learner")?
+            .learner()
+            .cloned()
     }
 
-    pub fn forget(&self, who: &str) {
-        self.latest.lock().unwrap().remove(who);
+    /// Actor `id`'s latest stats.
+    pub fn actor(&self, id: &str) -> Option<ActorStats> {
+        self.watcher.latest(Role::Actor, id)?.actor().cloned()
+    }
+
+    /// Waits until the replay's stats satisfy `done`; returns them.
+    pub fn wait_replay(&self, what: &str, done: impl Fn(&ReplayStats) -> bool) -> ReplayStats {
+        wait_until(&format!("the replay to report {what}"), STATS_WAIT, || {
+            self.replay().filter(&done)
+        })
+    }
+
+    /// Waits until the learner's stats satisfy `done`; returns them.
+    pub fn wait_learner(&self, what: &str, done: impl Fn(&LearnerStats) -> bool) -> LearnerStats {
+        wait_until(&format!("the learner to report {what}"), STATS_WAIT, || {
+            self.learner().filter(&done)
+        })
+    }
+
+    /// Waits until actor `id`'s stats satisfy `done`; returns them.
+    pub fn wait_actor(
+        &self,
+        id: &str,
+        what: &str,
+        done: impl Fn(&ActorStats) -> bool,
+    ) -> ActorStats {
+        wait_until(&format!("actor {id} to report {what}"), STATS_WAIT, || {
+            self.actor(id).filter(&done)
+        })
+    }
+
+    /// Forgets `role`/`id`, so that what is read next was sent after this call.
+    pub fn forget(&self, role: Role, id: &str) {
+        self.watcher.forget(role, id);
     }
 }
+
+/// How long a test waits for a process to report something, start-up (libtorch, MuJoCo, the first
+/// batches) included.
+pub const STATS_WAIT: Duration = Duration::from_secs(120);

@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use wsc_proto::codec::{MessageKind, HEADER_LEN, MAGIC};
 use wsc_proto::messages::{ActorId, Episode, SampleKind, SampleReply, SampleRequest, IMAGE_BYTES};
+use wsc_proto::topics::Role;
 use wsc_proto::{WireMessage, PROTOCOL_VERSION};
 use wsc_tests::{free_port, wait_until, Phase1, Process, StatsWatch};
 use zenoh::qos::CongestionControl;
@@ -172,24 +173,35 @@ fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
 
     // Actors publish, the replay relabels and serves, the learner updates and publishes, and the
     // actors then act with a newer policy: the replay receives episodes stamped with it.
-    watch.wait_for("replay/replay", "inserted_transitions", 100.0, STARTUP);
-    watch.wait_for("learner/learner", "updates", 10.0, STARTUP);
-    let version = watch.wait_for("replay/replay", "episode_policy_version_max", 5.0, STARTUP);
+    watch.wait_replay("100 transitions", |r| r.inserted_transitions >= 100);
+    watch.wait_learner("10 updates", |l| l.updates >= 10);
+    let version = watch
+        .wait_replay("episodes of policy version 5", |r| {
+            r.episode_policy_version_max >= Some(5)
+        })
+        .episode_policy_version_max
+        .unwrap();
     // The learner published at least that version (its stats may arrive after the replay's).
-    watch.wait_for("learner/learner", "policy_version", version, STARTUP);
-    watch.wait_for("replay/replay", "goal_future_fraction", 1e-9, STARTUP);
-    watch.wait_for("actor/actor-0", "policy_version", 5.0, STARTUP);
+    watch.wait_learner("that version", |l| l.policy_version >= version);
+    watch.wait_replay("goals from the future", |r| {
+        r.goal_sources.is_some_and(|g| g.future > 0.0)
+    });
+    watch.wait_actor("actor-0", "policy version 5", |a| {
+        a.policy_version >= Some(5)
+    });
     // Evaluation episodes report a true goal distance.
-    watch.wait_for("actor/actor-0", "eval_episodes", 1.0, STARTUP);
+    let actor = watch.wait_actor("actor-0", "an evaluation episode", |a| a.eval.episodes >= 1);
+    assert!(actor.last_eval_final_distance.is_some_and(|d| d >= 0.0));
 
     // Kill one actor mid-episode and restart it: it comes back with a new epoch and training goes on.
     a1.kill();
-    let updates = watch.value("learner/learner", "updates").unwrap();
-    watch.forget("actor/actor-1");
+    let updates = watch.learner().unwrap().updates;
+    watch.forget(Role::Actor, "actor-1");
     let mut a1 = r.actor("actor-1", &p1);
-    watch.wait_for("actor/actor-1", "epoch", 1.0, STARTUP);
-    watch.wait_for("actor/actor-1", "episodes", 1.0, STARTUP);
-    watch.wait_for("learner/learner", "updates", updates + 10.0, STARTUP);
+    watch.wait_actor("actor-1", "epoch 1 and an episode", |a| {
+        a.epoch >= 1 && a.episodes >= 1
+    });
+    watch.wait_learner("10 more updates", |l| l.updates >= updates + 10);
 
     // SIGTERM the replay: it checkpoints and exits; restarted, it has everything it had.
     let status = replay.terminate(EXIT);
@@ -202,22 +214,18 @@ fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     assert!(before.contains("final checkpoint"), "{before}");
     let saved = number_after(&before, "transitions=").expect("checkpoint line");
     assert!(Path::new(&r.path("replay/replay.ckpt")).exists());
-    watch.forget("replay/replay");
+    watch.forget(Role::Replay, "replay");
     let mut replay = r.replay();
     let restored = wait_until("the replay to restore", STARTUP, || {
         number_after(&replay.log_text(), "inserted=")
     });
     assert_eq!(restored, saved, "the restarted replay lost transitions");
-    let stored = watch.wait_for(
-        "replay/replay",
-        "inserted_transitions",
-        saved as f64,
-        STARTUP,
-    );
-    assert!(stored >= saved as f64);
+    watch.wait_replay("the transitions it saved", |r| {
+        r.inserted_transitions >= saved as u64
+    });
     // The learner reconnects by itself and keeps training on the restored data.
-    let updates = watch.value("learner/learner", "updates").unwrap();
-    watch.wait_for("learner/learner", "updates", updates + 10.0, STARTUP);
+    let updates = watch.learner().unwrap().updates;
+    watch.wait_learner("10 more updates", |l| l.updates >= updates + 10);
 
     // SIGTERM everything: each exits cleanly, in time, leaving its checkpoint.
     terminate_cleanly([&mut a0, &mut a1, &mut learner, &mut replay]);
@@ -278,10 +286,12 @@ fn a_rig_run_trains_on_vae_goals_and_evaluates() {
     args.extend(p1.actor_args().into_iter().skip(2));
     let mut actor = r.spawn("rig-0", "wsc-actor", &args);
 
-    watch.wait_for("replay/replay", "inserted_transitions", 100.0, STARTUP);
-    watch.wait_for("learner/learner", "updates", 10.0, STARTUP);
-    watch.wait_for("replay/replay", "goal_prior_fraction", 1e-9, STARTUP);
-    watch.wait_for("actor/rig-0", "policy_version", 5.0, STARTUP);
+    watch.wait_replay("100 transitions", |r| r.inserted_transitions >= 100);
+    watch.wait_learner("10 updates", |l| l.updates >= 10);
+    watch.wait_replay("goals from the prior", |r| {
+        r.goal_sources.is_some_and(|g| g.prior > 0.0)
+    });
+    watch.wait_actor("rig-0", "policy version 5", |a| a.policy_version >= Some(5));
     assert!(
         learner.log_text().contains("method=rig"),
         "{}",
@@ -296,13 +306,13 @@ fn a_rig_run_trains_on_vae_goals_and_evaluates() {
     args.extend(["--state-dir".into(), r.path("actors")]);
     args.extend(p1.actor_args());
     let mut wrong = r.spawn("wsc-0", "wsc-actor", &args);
-    watch.wait_for("actor/wsc-0", "bad_messages", 1.0, STARTUP);
+    watch.wait_actor("wsc-0", "a refused message", |a| a.bad_messages >= 1);
     let log = wrong.log_text();
     assert!(
         log.contains("refused policy weights") && log.contains("runs method wsc"),
         "{log}"
     );
-    assert_eq!(watch.value("actor/wsc-0", "episodes"), Some(0.0));
+    assert_eq!(watch.actor("wsc-0").map(|a| a.episodes), Some(0));
 
     terminate_cleanly([&mut wrong, &mut actor, &mut learner, &mut replay]);
     assert!(router.terminate(EXIT).success());
@@ -372,7 +382,7 @@ fn bad_messages_are_counted_and_dropped_while_the_replay_serves() {
     let _router = r.router();
     let watch = StatsWatch::connect(&r.endpoint, &r.run);
     let mut replay = r.replay();
-    watch.wait_for("replay/replay", "stored_transitions", 0.0, STARTUP);
+    watch.wait_replay("that it is up", |_| true);
     let session = &watch.session;
     let publisher = session
         .declare_publisher("wsc/badinput/episodes/evil")
@@ -393,8 +403,8 @@ fn bad_messages_are_counted_and_dropped_while_the_replay_serves() {
     // Then two good episodes (100 transitions, the limiter's min_size).
     publisher.put(episode(50).encode()).wait().unwrap();
     publisher.put(episode(50).encode()).wait().unwrap();
-    watch.wait_for("replay/replay", "inserted_transitions", 100.0, STARTUP);
-    watch.wait_for("replay/replay", "bad_messages", 3.0, STARTUP);
+    watch.wait_replay("100 transitions", |r| r.inserted_transitions >= 100);
+    watch.wait_replay("3 bad messages", |r| r.bad_messages >= 3);
     assert!(replay.running());
     let log = replay.log_text();
     let version_line = format!(
@@ -437,6 +447,6 @@ fn bad_messages_are_counted_and_dropped_while_the_replay_serves() {
         SampleReply::Refused { reason } => assert!(reason.contains(&version_line), "{reason}"),
         other => panic!("expected a refusal, got {other:?}"),
     }
-    watch.wait_for("replay/replay", "bad_messages", 4.0, STARTUP);
+    watch.wait_replay("4 bad messages", |r| r.bad_messages >= 4);
     assert!(replay.terminate(EXIT).success(), "{}", replay.log_text());
 }

@@ -53,7 +53,9 @@ fn stats_are_json_that_the_monitor_and_python_zenoh_read() {
         line["record"]["protocol_version"],
         wsc_proto::PROTOCOL_VERSION
     );
-    assert_eq!(line["record"]["values"]["stored_transitions"], 0.0);
+    let record: wsc_proto::stats::StatsRecord =
+        serde_json::from_value(line["record"].clone()).unwrap();
+    assert_eq!(record.replay().map(|r| r.stored_transitions), Some(0));
 
     // `wsc monitor --once` shows the live replay with its limiter state.
     let out = Command::new(workspace_binary("wsc"))

@@ -6,6 +6,8 @@
 use std::process::Command;
 use std::time::Duration;
 
+use wsc_proto::stats::{ActorStats, ReplayStats};
+
 use wsc_tests::{free_port, wait_until, workspace_binary, Phase1, Process};
 
 const CONFIG: &str = r#"
@@ -177,20 +179,22 @@ fn actors_in_another_namespace_join_the_run_through_their_router() {
             .unwrap();
         String::from_utf8_lossy(&out.stdout).into_owned()
     };
-    let value = |text: &str, id: &str, key: &str| -> Option<f64> {
-        text.lines()
+    // Read as a script would, and typed by the stats schema.
+    fn values<T: serde::de::DeserializeOwned>(text: &str, id: &str) -> Option<T> {
+        let line = text
+            .lines()
             .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-            .find(|v| v["id"] == id)?["values"][key]
-            .as_f64()
-    };
+            .find(|v| v["id"] == id)?;
+        serde_json::from_value(line["values"].clone()).ok()
+    }
     let text = wait_until(
         "episodes from the far actor at the replay and weights at the far actor",
         Duration::from_secs(180),
         || {
             let text = snapshot();
-            let version = value(&text, "far-0", "policy_version")?;
-            let stored = value(&text, "replay", "inserted_transitions")?;
-            (version >= 0.0 && stored >= 100.0).then_some(text)
+            let actor: ActorStats = values(&text, "far-0")?;
+            let replay: ReplayStats = values(&text, "replay")?;
+            (actor.policy_version.is_some() && replay.inserted_transitions >= 100).then_some(text)
         },
     );
     assert!(text.contains("far-0"), "{text}");

@@ -4,17 +4,15 @@
 //! second (transitions the replay received) and updates per second (the learner's counter) are read
 //! from the processes' own stats over a measurement window.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use wsc_node::network::NetworkArgs;
+use wsc_node::network::{Mode, NetworkArgs};
+use wsc_node::stats::StatsWatcher;
 use wsc_proto::stats::StatsRecord;
-use wsc_proto::topics::Topics;
-use zenoh::Wait;
+use wsc_proto::topics::{Role, Topics};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -94,13 +92,23 @@ impl Processes {
     }
 }
 
-/// Latest stats record per `<role>/<id>`.
-type Latest = Arc<Mutex<HashMap<String, StatsRecord>>>;
+/// When `id`'s latest record of `role` was made, and `read` of it.
+fn value<S>(
+    watcher: &StatsWatcher,
+    role: Role,
+    id: &str,
+    read: impl Fn(&StatsRecord) -> Option<S>,
+) -> Option<(f64, S)> {
+    let r = watcher.latest(role, id)?;
+    Some((r.unix_time, read(&r)?))
+}
 
-fn value(latest: &Latest, who: &str, key: &str) -> Option<(f64, f64)> {
-    let map = latest.lock().ok()?;
-    let r = map.get(who)?;
-    Some((r.unix_time, *r.values.get(key)?))
+fn updates(r: &StatsRecord) -> Option<u64> {
+    Some(r.learner()?.updates)
+}
+
+fn inserted(r: &StatsRecord) -> Option<u64> {
+    Some(r.replay()?.inserted_transitions)
 }
 
 struct Measured {
@@ -142,20 +150,8 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
         &logs,
     )?;
     super::bench::wait_for_router(port)?;
-    let session = NetworkArgs::client_of(&endpoint).open("client")?;
-    let latest: Latest = Arc::default();
-    let sink = latest.clone();
-    let _subscriber = session
-        .declare_subscriber(Topics::new(&run)?.all_stats())
-        .callback(move |sample| {
-            if let Ok(r) = StatsRecord::from_json(&sample.payload().to_bytes()) {
-                if let Ok(mut m) = sink.lock() {
-                    m.insert(format!("{}/{}", r.role, r.id), r);
-                }
-            }
-        })
-        .wait()
-        .map_err(|e| anyhow::anyhow!("subscribing to stats: {e}"))?;
+    let session = NetworkArgs::client_of(&endpoint).open(Mode::Client)?;
+    let watcher = StatsWatcher::subscribe(&session, Some(&Topics::new(&run)?))?;
 
     procs.spawn(
         "replay",
@@ -200,7 +196,7 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
         args.settle_s
     );
     let warm_deadline = Instant::now() + Duration::from_secs(900);
-    while value(&latest, "learner/learner", "updates").is_none_or(|(_, u)| u < 1.0) {
+    while value(&watcher, Role::Learner, "learner", updates).is_none_or(|(_, u)| u < 1) {
         procs.check_alive(&logs)?;
         if Instant::now() > warm_deadline {
             bail!(
@@ -212,10 +208,10 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     }
     std::thread::sleep(Duration::from_secs_f64(args.settle_s));
     procs.check_alive(&logs)?;
-    let read = || -> anyhow::Result<((f64, f64), (f64, f64))> {
+    let read = || -> anyhow::Result<((f64, u64), (f64, u64))> {
         Ok((
-            value(&latest, "replay/replay", "inserted_transitions").context("no replay stats")?,
-            value(&latest, "learner/learner", "updates").context("no learner stats")?,
+            value(&watcher, Role::Replay, "replay", inserted).context("no replay stats")?,
+            value(&watcher, Role::Learner, "learner", updates).context("no learner stats")?,
         ))
     };
     let (i0, u0) = read()?;
@@ -223,9 +219,9 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     std::thread::sleep(Duration::from_secs_f64(args.seconds));
     procs.check_alive(&logs)?;
     let (i1, u1) = read()?;
-    let rate = |(t0, v0): (f64, f64), (t1, v1): (f64, f64)| {
+    let rate = |(t0, v0): (f64, u64), (t1, v1): (f64, u64)| {
         if t1 > t0 {
-            (v1 - v0) / (t1 - t0)
+            v1.saturating_sub(v0) as f64 / (t1 - t0)
         } else {
             f64::NAN
         }
@@ -235,8 +231,8 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     Ok(Measured {
         env_steps_per_s: rate(i0, i1),
         updates_per_s: rate(u0, u1),
-        env_steps: i1.1 - i0.1,
-        updates: u1.1 - u0.1,
+        env_steps: i1.1.saturating_sub(i0.1) as f64,
+        updates: u1.1.saturating_sub(u0.1) as f64,
     })
 }
 

@@ -10,7 +10,7 @@ use wsc_envs::Task;
 use wsc_proto::messages::{ActorId, Episode, SampleKind, SampleRequest, IMAGE_BYTES};
 use wsc_proto::WireMessage;
 use wsc_replay::config::{LimiterConfig, ReplayConfig};
-use wsc_replay::server::{Insert, Replay};
+use wsc_replay::replay::{Insert, Replay};
 
 use super::bench::median;
 

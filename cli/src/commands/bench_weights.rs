@@ -16,7 +16,7 @@ use anyhow::{bail, Context};
 use tch::{nn, Device};
 use wsc_models::sac::{Policy, Sac, SacConfig};
 use wsc_models::weights;
-use wsc_node::network::NetworkArgs;
+use wsc_node::network::{Mode, NetworkArgs};
 use wsc_proto::messages::Weights;
 use wsc_proto::WireMessage;
 use zenoh::qos::CongestionControl;
@@ -182,8 +182,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // An actor infers on one thread; the installs here copy tensors on one too.
     tch::set_num_threads(1);
     let (_router, endpoint) = start_router()?;
-    let learner = NetworkArgs::client_of(&endpoint).open("client")?;
-    let actor = NetworkArgs::client_of(&endpoint).open("client")?;
+    let learner = NetworkArgs::client_of(&endpoint).open(Mode::Client)?;
+    let actor = NetworkArgs::client_of(&endpoint).open(Mode::Client)?;
     println!(
         "policy broadcast, learner -> wsc router -> actor on loopback, {} timed rounds per size \
          (ping-pong), milliseconds: median / p95",

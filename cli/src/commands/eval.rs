@@ -142,13 +142,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let sac: SacConfig = wsc_node::config_file::load_section(info.config.as_deref(), "sac")?;
     let method = wsc_node::method::load(info.config.as_deref())?;
     let checkpoint = info.learner.join("checkpoint");
-    let state_path = checkpoint.join("state.json");
-    let state: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&state_path).with_context(|| {
-            format!("reading {} (has the learner run?)", state_path.display())
-        })?)?;
-    let updates = state["updates"].as_u64().unwrap_or(0);
-    let env_steps = state["env_steps"].as_u64().unwrap_or(0);
+    let state = wsc_learner::checkpoint::read_state(&info.learner)?.with_context(|| {
+        format!(
+            "no learner checkpoint in {} (has the learner run?)",
+            checkpoint.display()
+        )
+    })?;
+    let (updates, env_steps) = (state.updates, state.env_steps);
     let goals = wsc_envs::dataset::load(&info.goals)?;
     let k = goals.factor_names.len();
     let available = goals.factors.len() / k.max(1);
@@ -252,22 +252,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 /// in the normalised goal space, which every line carries.
 fn write_curve(metrics: &Path, out: &Path) -> anyhow::Result<()> {
     const EVAL_POOL: f64 = 10.0;
-    let text = std::fs::read_to_string(metrics)
-        .with_context(|| format!("reading {}", metrics.display()))?;
     let (mut finals, mut means, mut latent) = (Vec::new(), Vec::new(), Vec::new());
     let (mut n, mut final_sum, mut mean_sum) = (0.0, 0.0, 0.0);
-    for line in text.lines().filter(|l| !l.trim().is_empty()) {
-        let v: serde_json::Value = serde_json::from_str(line)
-            .with_context(|| format!("a line of {} is not JSON", metrics.display()))?;
-        let x = v["env_steps"].as_f64().unwrap_or(0.0);
-        if let Some(d) = v["latent_distance_final"].as_f64() {
+    for line in wsc_learner::progress::read(metrics)? {
+        let x = line.env_steps as f64;
+        if let Some(d) = line.latent_distance_final {
             latent.push((x, d));
         }
-        let episodes = v["eval_episodes"].as_f64().unwrap_or(0.0);
-        if let (Some(f), Some(m)) = (
-            v["eval_final_distance"].as_f64(),
-            v["eval_mean_distance"].as_f64(),
-        ) {
+        let episodes = line.eval_episodes as f64;
+        if let (Some(f), Some(m)) = (line.eval_final_distance, line.eval_mean_distance) {
             n += episodes;
             final_sum += f * episodes;
             mean_sum += m * episodes;

@@ -3,12 +3,13 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::process::ExitCode;
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use wsc_node::network::NetworkArgs;
+use wsc_node::network::{Mode, NetworkArgs};
 use wsc_node::shutdown::Shutdown;
-use wsc_proto::stats::StatsRecord;
+use wsc_node::stats::{Seen, StatsWatcher};
+use wsc_proto::stats::RoleStats;
+use wsc_proto::topics::{ProcessKey, Topics};
 use zenoh::{Session, Wait};
 
 #[derive(Debug, clap::Args)]
@@ -32,20 +33,7 @@ pub struct Args {
     network: NetworkArgs,
 }
 
-/// `(run, role, id)` of a key `wsc/<run>/stats/<role>/<id>` or `wsc/<run>/alive/<role>/<id>`.
-fn parse_key(key: &str) -> Option<(String, String, String)> {
-    let parts: Vec<&str> = key.split('/').collect();
-    match parts.as_slice() {
-        ["wsc", run, "stats" | "alive", role, id] => {
-            Some((run.to_string(), role.to_string(), id.to_string()))
-        }
-        _ => None,
-    }
-}
-
-type Latest = Arc<Mutex<BTreeMap<(String, String, String), (Instant, StatsRecord)>>>;
-
-fn alive(session: &Session, run: Option<&str>) -> BTreeSet<(String, String, String)> {
+fn alive(session: &Session, run: Option<&str>) -> BTreeSet<ProcessKey> {
     let key = format!("wsc/{}/alive/**", run.unwrap_or("*"));
     let mut out = BTreeSet::new();
     if let Ok(replies) = session
@@ -56,7 +44,7 @@ fn alive(session: &Session, run: Option<&str>) -> BTreeSet<(String, String, Stri
     {
         while let Ok(reply) = replies.recv() {
             if let Ok(sample) = reply.result() {
-                if let Some(k) = parse_key(sample.key_expr().as_str()) {
+                if let Some(k) = ProcessKey::parse(sample.key_expr().as_str(), "alive") {
                     out.insert(k);
                 }
             }
@@ -72,17 +60,96 @@ fn fmt(v: Option<f64>, digits: usize) -> String {
     }
 }
 
+fn count(v: u64) -> Option<f64> {
+    Some(v as f64)
+}
+
+/// One row's cells after the process columns.
+struct Cells {
+    rate: String,
+    version: String,
+    lag: String,
+    limiter: String,
+    loss: String,
+    alpha: String,
+    distance: String,
+    bad: String,
+}
+
+impl Cells {
+    fn empty() -> Self {
+        let dash = || "-".to_string();
+        Self {
+            rate: dash(),
+            version: dash(),
+            lag: dash(),
+            limiter: dash(),
+            loss: dash(),
+            alpha: dash(),
+            distance: dash(),
+            bad: dash(),
+        }
+    }
+
+    fn of(stats: &RoleStats, learner_version: Option<u64>) -> Self {
+        match stats {
+            RoleStats::Actor(a) => Cells {
+                rate: format!("{} steps", fmt(Some(a.env_steps_per_s), 1)),
+                version: fmt(a.policy_version.and_then(count), 0),
+                lag: match (learner_version, a.policy_version) {
+                    (Some(l), Some(v)) => fmt(count(l.saturating_sub(v)), 0),
+                    _ => "-".into(),
+                },
+                distance: fmt(a.last_eval_final_distance, 4),
+                bad: fmt(count(a.bad_messages), 0),
+                ..Cells::empty()
+            },
+            RoleStats::Replay(r) => {
+                let limiter = if r.inserts_blocked {
+                    "inserts wait"
+                } else if r.samples_blocked {
+                    "samples wait"
+                } else {
+                    "flowing"
+                };
+                Cells {
+                    rate: format!(
+                        "{} in, {} out",
+                        fmt(r.inserts_per_s, 0),
+                        fmt(r.samples_per_s, 0)
+                    ),
+                    version: fmt(count(r.learner_version), 0),
+                    lag: r
+                        .policy_lag
+                        .map_or("-".into(), |l| format!("{}..{}", l.min, l.max)),
+                    limiter: format!("{limiter} ({} stored)", r.stored_transitions),
+                    bad: fmt(count(r.bad_messages), 0),
+                    ..Cells::empty()
+                }
+            }
+            RoleStats::Learner(l) => Cells {
+                rate: format!("{} updates", fmt(l.updates_per_s, 1)),
+                version: fmt(count(l.policy_version), 0),
+                loss: format!(
+                    "q {} pi {}",
+                    fmt(l.losses.map(|x| x.q1), 4),
+                    fmt(l.losses.map(|x| x.policy), 3)
+                ),
+                alpha: fmt(Some(l.alpha), 4),
+                bad: fmt(count(l.bad_messages), 0),
+                ..Cells::empty()
+            },
+        }
+    }
+}
+
 /// The table for the records seen and the tokens alive.
-fn table(
-    latest: &BTreeMap<(String, String, String), (Instant, StatsRecord)>,
-    alive: &BTreeSet<(String, String, String)>,
-) -> String {
-    let learner_version: BTreeMap<&str, f64> = latest
+fn table(latest: &BTreeMap<ProcessKey, Seen>, alive: &BTreeSet<ProcessKey>) -> String {
+    let learner_version: BTreeMap<&str, u64> = latest
         .iter()
-        .filter(|((_, role, _), _)| role == "learner")
-        .filter_map(|((run, _, _), (_, r))| Some((run.as_str(), *r.values.get("policy_version")?)))
+        .filter_map(|(k, seen)| Some((k.run.as_str(), seen.record.learner()?.policy_version)))
         .collect();
-    let keys: BTreeSet<&(String, String, String)> = latest.keys().chain(alive.iter()).collect();
+    let keys: BTreeSet<&ProcessKey> = latest.keys().chain(alive.iter()).collect();
     let header = [
         "run",
         "role",
@@ -100,82 +167,29 @@ fn table(
     ];
     let mut rows: Vec<Vec<String>> = vec![header.iter().map(|s| s.to_string()).collect()];
     for key in keys {
-        let (run, role, id) = key;
-        let record = latest.get(key);
-        let get = |k: &str| record.and_then(|(_, r)| r.values.get(k).copied());
-        let (rate, version, lag, limiter, loss, alpha, distance) = match role.as_str() {
-            "actor" => {
-                let version = get("policy_version");
-                let lag = match (learner_version.get(run.as_str()), version) {
-                    (Some(l), Some(v)) if v >= 0.0 => Some(l - v),
-                    _ => None,
-                };
-                (
-                    format!("{} steps", fmt(get("env_steps_per_s"), 1)),
-                    fmt(version, 0),
-                    fmt(lag, 0),
-                    "-".into(),
-                    "-".into(),
-                    "-".into(),
-                    fmt(get("eval_final_distance"), 4),
-                )
-            }
-            "replay" => {
-                let limiter = match (get("limiter_insert_blocked"), get("limiter_sample_blocked")) {
-                    (Some(i), _) if i > 0.0 => "inserts wait".to_string(),
-                    (_, Some(s)) if s > 0.0 => "samples wait".to_string(),
-                    (Some(_), Some(_)) => "flowing".to_string(),
-                    _ => "-".to_string(),
-                };
-                (
-                    format!(
-                        "{} in, {} out",
-                        fmt(get("inserts_per_s"), 0),
-                        fmt(get("samples_per_s"), 0)
-                    ),
-                    fmt(get("learner_version"), 0),
-                    format!(
-                        "{}..{}",
-                        fmt(get("policy_lag_min"), 0),
-                        fmt(get("policy_lag_max"), 0)
-                    ),
-                    format!("{limiter} ({} stored)", fmt(get("stored_transitions"), 0)),
-                    "-".into(),
-                    "-".into(),
-                    "-".into(),
-                )
-            }
-            "learner" => (
-                format!("{} updates", fmt(get("updates_per_s"), 1)),
-                fmt(get("policy_version"), 0),
-                "-".into(),
-                "-".into(),
-                format!(
-                    "q {} pi {}",
-                    fmt(get("q1_loss"), 4),
-                    fmt(get("policy_loss"), 3)
-                ),
-                fmt(get("alpha"), 4),
-                "-".into(),
-            ),
-            _ => Default::default(),
-        };
+        let seen = latest.get(key);
+        let cells = seen.map_or_else(Cells::empty, |s| {
+            Cells::of(
+                &s.record.stats,
+                learner_version.get(key.run.as_str()).copied(),
+            )
+        });
         rows.push(vec![
-            run.clone(),
-            role.clone(),
-            id.clone(),
+            key.run.clone(),
+            key.role.to_string(),
+            key.id.clone(),
             if alive.contains(key) { "yes" } else { "no" }.into(),
-            record.map_or("-".into(), |(t, _)| {
-                format!("{:.0}", t.elapsed().as_secs_f64())
+            seen.map_or("-".into(), |s| {
+                format!("{:.0}", s.received.elapsed().as_secs_f64())
             }),
-            rate,
-            version,
-            lag,
-            limiter,
-            loss,
-            alpha,
-            distance,
-            fmt(get("bad_messages"), 0),
+            cells.rate,
+            cells.version,
+            cells.lag,
+            cells.limiter,
+            cells.loss,
+            cells.alpha,
+            cells.distance,
+            cells.bad,
         ]);
     }
     let widths: Vec<usize> = (0..header.len())
@@ -194,23 +208,24 @@ fn table(
     out
 }
 
-/// The snapshot for scripts: one JSON object per line.
-fn as_json(
-    latest: &BTreeMap<(String, String, String), (Instant, StatsRecord)>,
-    alive: &BTreeSet<(String, String, String)>,
-) -> String {
-    let keys: BTreeSet<&(String, String, String)> = latest.keys().chain(alive.iter()).collect();
+/// The snapshot for scripts: one JSON object per line, `values` being the role's stats record values.
+fn as_json(latest: &BTreeMap<ProcessKey, Seen>, alive: &BTreeSet<ProcessKey>) -> String {
+    let keys: BTreeSet<&ProcessKey> = latest.keys().chain(alive.iter()).collect();
     let mut out = String::new();
     for key in keys {
-        let (run, role, id) = key;
-        let record = latest.get(key);
+        let seen = latest.get(key);
+        let values = seen.map(|s| match &s.record.stats {
+            RoleStats::Actor(a) => serde_json::to_value(a),
+            RoleStats::Replay(r) => serde_json::to_value(r),
+            RoleStats::Learner(l) => serde_json::to_value(l),
+        });
         let line = serde_json::json!({
-            "run": run,
-            "role": role,
-            "id": id,
+            "run": key.run,
+            "role": key.role.to_string(),
+            "id": key.id,
             "alive": alive.contains(key),
-            "age_s": record.map(|(t, _)| t.elapsed().as_secs_f64()),
-            "values": record.map(|(_, r)| &r.values),
+            "age_s": seen.map(|s| s.received.elapsed().as_secs_f64()),
+            "values": values.and_then(Result::ok),
         });
         out.push_str(&line.to_string());
         out.push('\n');
@@ -219,32 +234,15 @@ fn as_json(
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    if let Some(run) = &args.run {
-        wsc_proto::topics::Topics::new(run)?;
-    }
-    let session = args.network.open("client")?;
-    let latest: Latest = Arc::new(Mutex::new(BTreeMap::new()));
-    let sink = latest.clone();
+    let topics = args.run.as_deref().map(Topics::new).transpose()?;
+    let session = args.network.open(Mode::Client)?;
     let key = format!("wsc/{}/stats/**", args.run.as_deref().unwrap_or("*"));
-    let _subscriber = session
-        .declare_subscriber(key.clone())
-        .callback(move |sample| {
-            let Some(k) = parse_key(sample.key_expr().as_str()) else {
-                return;
-            };
-            if let Ok(r) = StatsRecord::from_json(&sample.payload().to_bytes()) {
-                if let Ok(mut l) = sink.lock() {
-                    l.insert(k, (Instant::now(), r));
-                }
-            }
-        })
-        .wait()
-        .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
+    let watcher = StatsWatcher::subscribe(&session, topics.as_ref())?;
     let shutdown = Shutdown::install()?;
     shutdown.sleep(Duration::from_secs_f64(args.window.max(0.0)));
     loop {
         let alive = alive(&session, args.run.as_deref());
-        let snapshot = latest.lock().map(|l| l.clone()).unwrap_or_default();
+        let snapshot = watcher.snapshot();
         let text = if args.json {
             as_json(&snapshot, &alive)
         } else {

@@ -4,7 +4,7 @@
 
 use std::process::ExitCode;
 
-use wsc_node::network::NetworkArgs;
+use wsc_node::network::{Mode, NetworkArgs};
 use wsc_node::shutdown::Shutdown;
 
 #[derive(Debug, clap::Args)]
@@ -20,7 +20,7 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
             .push(wsc_node::network::DEFAULT_ENDPOINT.to_string());
     }
     let shutdown = Shutdown::install()?;
-    let session = args.network.open("router")?;
+    let session = args.network.open(Mode::Router)?;
     tracing::info!(
         zid = %session.zid(),
         listen = args.network.listen.join(", "),

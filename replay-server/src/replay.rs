@@ -1,27 +1,16 @@
-//! The replay server's state ([`Replay`]) and its zenoh service ([`serve`]).
-//!
-//! Three receiving threads share the state behind one mutex: episodes (subscriber), sample requests
-//! (queryable) and admission requests (queryable). Each decodes outside the lock, so a malformed or
-//! oversized message costs the others nothing; it is counted, logged and dropped. The main thread
-//! publishes stats and writes checkpoints, periodically and on SIGTERM.
+//! The replay server's state: the episode store, the rate limiter, the relabeller and the counters, with
+//! no I/O of its own. [`crate::service`] puts it on the network.
 
-use std::collections::{BTreeMap, HashMap};
-use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, MutexGuard};
-use std::thread;
-use std::time::{Duration, Instant};
+use std::collections::HashMap;
+use std::path::Path;
 
-use anyhow::Context;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use wsc_envs::Task;
 use wsc_node::method::Method;
-use wsc_node::shutdown::Shutdown;
-use wsc_node::stats::StatsPublisher;
 use wsc_proto::messages::{Admission, Episode, SampleReply, SampleRequest};
-use wsc_proto::topics::{Role, Topics};
+use wsc_proto::stats::{GoalSourceFractions, PolicyLag, ReplayStats};
 use wsc_proto::{WireMessage, PROTOCOL_VERSION};
-use zenoh::{Session, Wait};
 
 use crate::checkpoint::{self, Counters, Header};
 use crate::config::ReplayConfig;
@@ -237,237 +226,49 @@ impl Replay {
     }
 
     /// Numbers for the stats topic.
-    pub fn stats(&self) -> BTreeMap<String, f64> {
+    /// The stats record's values; the rates are the service's to add, as it knows the period.
+    pub fn stats(&self) -> ReplayStats {
         let c = self.counters();
-        let mut v = BTreeMap::new();
-        let mut put = |k: &str, x: f64| {
-            v.insert(k.to_string(), x);
-        };
-        put("stored_transitions", self.store.transitions() as f64);
-        put("stored_episodes", self.store.episode_count() as f64);
-        put("capacity", self.config.capacity as f64);
-        put("inserted_transitions", c.inserted_transitions as f64);
-        put("inserted_episodes", c.inserted_episodes as f64);
-        put("evicted_transitions", c.evicted_transitions as f64);
-        put("sampled_transitions", c.limiter.samples as f64);
-        put("sampled_batches", c.sampled_batches as f64);
-        put("bad_messages", c.bad_messages as f64);
-        put("stale_episodes", c.stale_episodes as f64);
-        put("learner_version", self.learner_version as f64);
-        put("limiter_diff", self.limiter.diff());
-        put(
-            "limiter_insert_blocked",
-            f64::from(u8::from(!self.admission().admitted)),
-        );
-        put(
-            "limiter_sample_blocked",
-            f64::from(u8::from(
-                self.limiter
-                    .may_sample(self.store.transitions(), self.limiter.max_batch())
-                    .is_err(),
-            )),
-        );
-        if let Some(newest) = self.actor_versions.values().max() {
-            put("episode_policy_version_max", *newest as f64);
-        }
         let lags: Vec<u64> = self
             .actor_versions
             .values()
             .map(|&p| self.learner_version.saturating_sub(p))
             .collect();
-        if !lags.is_empty() {
-            put("policy_lag_min", *lags.iter().min().unwrap_or(&0) as f64);
-            put("policy_lag_max", *lags.iter().max().unwrap_or(&0) as f64);
-            put(
-                "policy_lag_mean",
-                lags.iter().sum::<u64>() as f64 / lags.len() as f64,
-            );
+        let goals: u64 = c.goal_sources.iter().sum();
+        let fraction = |n: u64| n as f64 / goals as f64;
+        ReplayStats {
+            stored_transitions: self.store.transitions() as u64,
+            stored_episodes: self.store.episode_count() as u64,
+            capacity: self.config.capacity as u64,
+            inserted_transitions: c.inserted_transitions,
+            inserted_episodes: c.inserted_episodes,
+            evicted_transitions: c.evicted_transitions,
+            sampled_transitions: c.limiter.samples,
+            sampled_batches: c.sampled_batches,
+            bad_messages: c.bad_messages,
+            stale_episodes: c.stale_episodes,
+            learner_version: self.learner_version,
+            limiter_diff: self.limiter.diff(),
+            inserts_blocked: !self.admission().admitted,
+            samples_blocked: self
+                .limiter
+                .may_sample(self.store.transitions(), self.limiter.max_batch())
+                .is_err(),
+            inserts_per_s: None,
+            samples_per_s: None,
+            episode_policy_version_max: self.actor_versions.values().max().copied(),
+            policy_lag: (!lags.is_empty()).then(|| PolicyLag {
+                min: lags.iter().copied().min().unwrap_or(0),
+                max: lags.iter().copied().max().unwrap_or(0),
+                mean: lags.iter().sum::<u64>() as f64 / lags.len() as f64,
+            }),
+            goal_sources: (goals > 0).then(|| GoalSourceFractions {
+                rollout: fraction(c.goal_sources[0]),
+                prior: fraction(c.goal_sources[1]),
+                future: fraction(c.goal_sources[2]),
+            }),
         }
-        let total: u64 = c.goal_sources.iter().sum();
-        if total > 0 {
-            for (name, n) in ["goal_rollout", "goal_prior", "goal_future"]
-                .iter()
-                .zip(c.goal_sources)
-            {
-                put(&format!("{name}_fraction"), n as f64 / total as f64);
-            }
-        }
-        v
     }
-}
-
-/// Where and how the service runs.
-pub struct ServeOptions {
-    pub topics: Topics,
-    pub id: String,
-    pub state_dir: PathBuf,
-}
-
-fn lock(replay: &Mutex<Replay>) -> MutexGuard<'_, Replay> {
-    // A panic in one receiving thread must not take the stored data with it.
-    replay.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-/// Writes a checkpoint, logging how long it took.
-pub fn write_checkpoint(replay: &Mutex<Replay>, dir: &Path) -> anyhow::Result<()> {
-    let started = Instant::now();
-    let (header, episodes) = lock(replay).snapshot();
-    let bytes = checkpoint::write(dir, &header, &episodes)?;
-    tracing::info!(
-        episodes = header.episodes,
-        transitions = header.counters.inserted_transitions,
-        mb = bytes as f64 / 1e6,
-        seconds = started.elapsed().as_secs_f64(),
-        "replay checkpoint written to {}",
-        dir.join(checkpoint::FILE_NAME).display()
-    );
-    Ok(())
-}
-
-const POLL: Duration = Duration::from_millis(200);
-
-/// Runs the service until `shutdown`, then writes a final checkpoint.
-pub fn serve(
-    session: &Session,
-    replay: Arc<Mutex<Replay>>,
-    options: &ServeOptions,
-    shutdown: &Shutdown,
-) -> anyhow::Result<()> {
-    let topics = &options.topics;
-    let episodes = session
-        .declare_subscriber(topics.all_episodes())
-        .wait()
-        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", topics.all_episodes()))?;
-    let samples = session
-        .declare_queryable(topics.sample())
-        .wait()
-        .map_err(|e| anyhow::anyhow!("declaring {}: {e}", topics.sample()))?;
-    let admissions = session
-        .declare_queryable(topics.admit())
-        .wait()
-        .map_err(|e| anyhow::anyhow!("declaring {}: {e}", topics.admit()))?;
-    let mut stats = StatsPublisher::declare(
-        session,
-        topics,
-        Role::Replay,
-        &options.id,
-        Duration::from_secs_f64(lock(&replay).config.stats_every_s),
-    )?;
-    tracing::info!(
-        "serving {} (episodes), {} and {}",
-        topics.all_episodes(),
-        topics.sample(),
-        topics.admit()
-    );
-
-    thread::scope(|scope| -> anyhow::Result<()> {
-        scope.spawn(|| {
-            while !shutdown.requested() {
-                let Ok(Some(sample)) = episodes.recv_timeout(POLL) else {
-                    continue;
-                };
-                let bytes = sample.payload().to_bytes();
-                let key = sample.key_expr().as_str().to_string();
-                match Episode::decode(&bytes) {
-                    Ok(e) => {
-                        let from = format!("{} epoch {} #{}", e.actor.id, e.actor.epoch, e.episode_index);
-                        match lock(&replay).insert(e) {
-                            Insert::Stored { .. } => tracing::debug!("stored episode {from}"),
-                            Insert::Stale { lag } => tracing::warn!(
-                                "dropped episode {from}: its policy is {lag} updates behind the learner"
-                            ),
-                            Insert::Refused(reason) => {
-                                tracing::warn!("dropped episode on {key}: {reason}")
-                            }
-                        }
-                    }
-                    Err(e) => {
-                        lock(&replay).count_bad_message();
-                        tracing::warn!("dropped a bad message on {key} ({} bytes): {e}", bytes.len());
-                    }
-                }
-            }
-        });
-        scope.spawn(|| {
-            while !shutdown.requested() {
-                let Ok(Some(query)) = samples.recv_timeout(POLL) else {
-                    continue;
-                };
-                let reply = match query
-                    .payload()
-                    .map(|p| SampleRequest::decode(&p.to_bytes()))
-                {
-                    Some(Ok(request)) => lock(&replay).sample(&request),
-                    Some(Err(e)) => {
-                        lock(&replay).count_bad_message();
-                        tracing::warn!("refused a bad sample request: {e}");
-                        SampleReply::Refused {
-                            reason: e.to_string(),
-                        }
-                    }
-                    None => SampleReply::Refused {
-                        reason: "a sample request needs a SampleRequest payload".into(),
-                    },
-                };
-                if let Err(e) = query.reply(query.key_expr().clone(), reply.encode()).wait() {
-                    tracing::warn!("could not answer a sample request: {e}");
-                }
-                // Dropping the query here sends the final reply marker at once.
-            }
-        });
-        scope.spawn(|| {
-            while !shutdown.requested() {
-                let Ok(Some(query)) = admissions.recv_timeout(POLL) else {
-                    continue;
-                };
-                let answer = lock(&replay).admission();
-                if let Err(e) = query
-                    .reply(query.key_expr().clone(), answer.encode())
-                    .wait()
-                {
-                    tracing::warn!("could not answer an admission request: {e}");
-                }
-            }
-        });
-
-        let every = Duration::from_secs_f64(lock(&replay).config.checkpoint_every_s.max(1.0));
-        let mut last_checkpoint = Instant::now();
-        let mut previous: Option<(Instant, Counters)> = None;
-        while !shutdown.requested() {
-            if stats.due() {
-                let (mut values, counters) = {
-                    let r = lock(&replay);
-                    (r.stats(), r.counters())
-                };
-                if let Some((t, before)) = previous {
-                    let dt = t.elapsed().as_secs_f64().max(1e-3);
-                    values.insert(
-                        "inserts_per_s".into(),
-                        (counters.inserted_transitions - before.inserted_transitions) as f64 / dt,
-                    );
-                    values.insert(
-                        "samples_per_s".into(),
-                        (counters.limiter.samples - before.limiter.samples) as f64 / dt,
-                    );
-                }
-                previous = Some((Instant::now(), counters));
-                stats.publish(values);
-            }
-            if last_checkpoint.elapsed() >= every {
-                if let Err(e) = write_checkpoint(&replay, &options.state_dir) {
-                    tracing::error!(
-                        "periodic checkpoint failed (will retry): {}",
-                        wsc_node::error_chain(&e)
-                    );
-                }
-                last_checkpoint = Instant::now();
-            }
-            shutdown.sleep(POLL);
-        }
-        Ok(())
-    })?;
-    tracing::info!("shutting down: writing the final checkpoint");
-    write_checkpoint(&replay, &options.state_dir).context("final checkpoint")
 }
 
 #[cfg(test)]

@@ -1,0 +1,219 @@
+//! The replay service: the [`Replay`] state on the network, and [`serve`], the whole service, which
+//! `wsc-replay` calls with the options its flags build.
+//!
+//! Three receiving threads share the state behind one mutex: episodes (subscriber), sample requests
+//! (queryable) and admission requests (queryable). Each decodes outside the lock, so a malformed or
+//! oversized message costs the others nothing; it is counted, logged and dropped. The main thread
+//! publishes stats and writes checkpoints, periodically and on SIGTERM.
+
+use std::path::Path;
+use std::sync::{Mutex, MutexGuard};
+use std::thread;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use wsc_envs::Task;
+use wsc_node::declare::declared;
+use wsc_node::network::Mode;
+use wsc_node::shutdown::Shutdown;
+use wsc_node::stats::StatsPublisher;
+use wsc_proto::messages::{Episode, SampleReply, SampleRequest};
+use wsc_proto::stats::RoleStats;
+use wsc_proto::topics::{Role, Topics};
+use wsc_proto::WireMessage;
+use zenoh::{Session, Wait};
+
+use crate::checkpoint::{self, Counters};
+use crate::config::ReplayOptions;
+use crate::replay::{Insert, Replay};
+
+fn lock(replay: &Mutex<Replay>) -> MutexGuard<'_, Replay> {
+    // A panic in one receiving thread must not take the stored data with it.
+    replay.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Writes a checkpoint, logging how long it took.
+pub fn write_checkpoint(replay: &Mutex<Replay>, dir: &Path) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let (header, episodes) = lock(replay).snapshot();
+    let bytes = checkpoint::write(dir, &header, &episodes)?;
+    tracing::info!(
+        episodes = header.episodes,
+        transitions = header.counters.inserted_transitions,
+        mb = bytes as f64 / 1e6,
+        seconds = started.elapsed().as_secs_f64(),
+        "replay checkpoint written to {}",
+        dir.join(checkpoint::FILE_NAME).display()
+    );
+    Ok(())
+}
+
+const POLL: Duration = Duration::from_millis(200);
+
+/// Runs the replay server until `shutdown`: restores its checkpoint when there is one, serves, and
+/// writes a final checkpoint.
+pub fn serve(options: &ReplayOptions, shutdown: &Shutdown) -> anyhow::Result<()> {
+    let task = Task::by_name(&options.task)?;
+    let topics = Topics::new(&options.run)?;
+    let mut replay = Replay::new(task, options.method, options.replay.clone())?;
+    tracing::info!(method = %options.method, task = task.name, "relabelling goals for");
+    let dir = &options.state_dir;
+    if replay.restore(dir)? {
+        let c = replay.counters();
+        tracing::info!(
+            stored = replay.stored_transitions(),
+            inserted = c.inserted_transitions,
+            sampled = c.limiter.samples,
+            "restored the replay checkpoint from {}",
+            dir.display()
+        );
+    } else {
+        tracing::info!("no checkpoint in {}: starting empty", dir.display());
+    }
+    let session = options.network.open(Mode::Client)?;
+    let result = serve_on(&session, &topics, Mutex::new(replay), options, shutdown);
+    wsc_node::network::close(session);
+    result
+}
+
+fn serve_on(
+    session: &Session,
+    topics: &Topics,
+    replay: Mutex<Replay>,
+    options: &ReplayOptions,
+    shutdown: &Shutdown,
+) -> anyhow::Result<()> {
+    let episodes = declared(
+        "the episode subscriber",
+        &topics.all_episodes(),
+        session.declare_subscriber(topics.all_episodes()).wait(),
+    )?;
+    let samples = declared(
+        "the sample queryable",
+        &topics.sample(),
+        session.declare_queryable(topics.sample()).wait(),
+    )?;
+    let admissions = declared(
+        "the admission queryable",
+        &topics.admit(),
+        session.declare_queryable(topics.admit()).wait(),
+    )?;
+    let mut stats = StatsPublisher::declare(
+        session,
+        topics,
+        Role::Replay,
+        &options.id,
+        Duration::from_secs_f64(options.replay.stats_every_s),
+    )?;
+    tracing::info!(
+        "serving {} (episodes), {} and {}",
+        topics.all_episodes(),
+        topics.sample(),
+        topics.admit()
+    );
+
+    thread::scope(|scope| -> anyhow::Result<()> {
+        scope.spawn(|| {
+            while !shutdown.requested() {
+                let Ok(Some(sample)) = episodes.recv_timeout(POLL) else {
+                    continue;
+                };
+                let bytes = sample.payload().to_bytes();
+                let key = sample.key_expr().as_str().to_string();
+                match Episode::decode(&bytes) {
+                    Ok(e) => {
+                        let from = format!("{} epoch {} #{}", e.actor.id, e.actor.epoch, e.episode_index);
+                        match lock(&replay).insert(e) {
+                            Insert::Stored { .. } => tracing::debug!("stored episode {from}"),
+                            Insert::Stale { lag } => tracing::warn!(
+                                "dropped episode {from}: its policy is {lag} updates behind the learner"
+                            ),
+                            Insert::Refused(reason) => {
+                                tracing::warn!("dropped episode on {key}: {reason}")
+                            }
+                        }
+                    }
+                    Err(e) => {
+                        lock(&replay).count_bad_message();
+                        tracing::warn!("dropped a bad message on {key} ({} bytes): {e}", bytes.len());
+                    }
+                }
+            }
+        });
+        scope.spawn(|| {
+            while !shutdown.requested() {
+                let Ok(Some(query)) = samples.recv_timeout(POLL) else {
+                    continue;
+                };
+                let reply = match query
+                    .payload()
+                    .map(|p| SampleRequest::decode(&p.to_bytes()))
+                {
+                    Some(Ok(request)) => lock(&replay).sample(&request),
+                    Some(Err(e)) => {
+                        lock(&replay).count_bad_message();
+                        tracing::warn!("refused a bad sample request: {e}");
+                        SampleReply::Refused {
+                            reason: e.to_string(),
+                        }
+                    }
+                    None => SampleReply::Refused {
+                        reason: "a sample request needs a SampleRequest payload".into(),
+                    },
+                };
+                if let Err(e) = query.reply(query.key_expr().clone(), reply.encode()).wait() {
+                    tracing::warn!("could not answer a sample request: {e}");
+                }
+                // Dropping the query here sends the final reply marker at once.
+            }
+        });
+        scope.spawn(|| {
+            while !shutdown.requested() {
+                let Ok(Some(query)) = admissions.recv_timeout(POLL) else {
+                    continue;
+                };
+                let answer = lock(&replay).admission();
+                if let Err(e) = query
+                    .reply(query.key_expr().clone(), answer.encode())
+                    .wait()
+                {
+                    tracing::warn!("could not answer an admission request: {e}");
+                }
+            }
+        });
+
+        let every = Duration::from_secs_f64(options.replay.checkpoint_every_s.max(1.0));
+        let mut last_checkpoint = Instant::now();
+        let mut previous: Option<(Instant, Counters)> = None;
+        while !shutdown.requested() {
+            if stats.due() {
+                let (mut values, counters) = {
+                    let r = lock(&replay);
+                    (r.stats(), r.counters())
+                };
+                if let Some((t, before)) = previous {
+                    let dt = t.elapsed().as_secs_f64().max(1e-3);
+                    let per_s = |now: u64, then: u64| Some(now.saturating_sub(then) as f64 / dt);
+                    values.inserts_per_s =
+                        per_s(counters.inserted_transitions, before.inserted_transitions);
+                    values.samples_per_s = per_s(counters.limiter.samples, before.limiter.samples);
+                }
+                previous = Some((Instant::now(), counters));
+                stats.publish(RoleStats::Replay(values));
+            }
+            if last_checkpoint.elapsed() >= every {
+                if let Err(e) = write_checkpoint(&replay, &options.state_dir) {
+                    tracing::error!(
+                        "periodic checkpoint failed (will retry): {}",
+                        wsc_node::error_chain(&e)
+                    );
+                }
+                last_checkpoint = Instant::now();
+            }
+            shutdown.sleep(POLL);
+        }
+        Ok(())
+    })?;
+    tracing::info!("shutting down: writing the final checkpoint");
+    write_checkpoint(&replay, &options.state_dir).context("final checkpoint")
+}
