@@ -32,6 +32,8 @@ pub enum AgentError {
     },
     #[error("{0}")]
     Mismatch(String),
+    #[error(transparent)]
+    Method(#[from] wsc_node::method::UnsupportedMethod),
     #[error("policy weights: {0}")]
     Weights(#[from] weights::WeightsError),
     #[error(transparent)]
@@ -112,7 +114,7 @@ impl Agent {
         vae_dir: &Path,
         sac: &SacConfig,
     ) -> Result<Self, AgentError> {
-        wsc_node::method::check(method).map_err(AgentError::Mismatch)?;
+        wsc_node::method::check(method)?;
         let goals = if method.goals_in_vae_space() {
             GoalEncoder::VaeMean
         } else {

@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use wsc_envs::{Env, Task};
 use wsc_node::declare::declared;
 use wsc_node::network::Mode;
-use wsc_node::query::{ask, Answer};
+use wsc_node::query::{ask, Answer, BadAnswer};
 use wsc_node::shutdown::Shutdown;
 use wsc_node::stats::StatsPublisher;
 use wsc_node::waiting::WaitLog;
@@ -142,7 +142,7 @@ struct Totals {
 /// How often a run of refused weights repeats its warning.
 const REFUSAL_LOG_EVERY: Duration = Duration::from_secs(10);
 
-fn install(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, String>) {
+fn install(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, BadAnswer>) {
     match w {
         Ok(w) if agent.policy_version().is_none_or(|v| w.version > v) => {
             let version = w.version;
@@ -230,7 +230,7 @@ fn serve_on(
             stats.publish(actor_stats(&totals, agent, epoch, started));
         }
         while let Ok(Some(sample)) = weights.try_recv() {
-            let w = Weights::decode(&sample.payload().to_bytes()).map_err(|e| e.to_string());
+            let w = Weights::decode(&sample.payload().to_bytes()).map_err(BadAnswer::from);
             install(agent, &mut totals, w);
         }
         if agent.policy_version().is_none() {
@@ -332,8 +332,6 @@ fn to_message(
             epoch,
         },
         episode_index: index,
-        chunk: 0,
-        chunks: 1,
         seed: r.seed,
         task: task.name.to_string(),
         policy_version: version,

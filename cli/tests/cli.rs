@@ -499,6 +499,16 @@ print("ok", len(names))
     );
     let lines = std::fs::read_to_string(model.join("metrics.jsonl")).unwrap();
     assert_eq!(lines.lines().count(), 3, "{lines}");
+    // TensorBoard opens the run folder and finds both sessions' evaluations, per factor.
+    let scalars = wsc_tests::tensorboard_scalars(dir.path());
+    assert_eq!(
+        wsc_tests::steps(&scalars, "model/tensorboard", "loss/encoder"),
+        [2, 4, 6]
+    );
+    assert_eq!(
+        wsc_tests::steps(&scalars, "model/tensorboard", "pearson_eval/obj_x"),
+        [2, 4, 6]
+    );
     // The closing line reports what best/ holds, over both sessions of the run.
     let best: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(model.join("best/metrics.json")).unwrap())
@@ -657,4 +667,9 @@ fn vae_trains_draws_reconstructions_and_encodes() {
         dir.path(),
     );
     assert!(report.contains("ok"));
+    let scalars = wsc_tests::tensorboard_scalars(&model);
+    assert_eq!(
+        wsc_tests::steps(&scalars, "tensorboard", "loss/train"),
+        [1, 2]
+    );
 }

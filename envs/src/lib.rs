@@ -26,16 +26,17 @@ pub mod preview;
 pub mod render_threads;
 pub mod sampling;
 pub mod scene;
-pub mod task;
 
 pub use env::{Env, Observation};
-pub use task::{FactorKind, FactorSpec, Family, Task, TASKS};
+/// The task table lives in `wsc-tasks`, which links no MuJoCo, so that the replay and the learner can
+/// read it; it is re-exported because every environment is built from one.
+pub use wsc_tasks::task::{self, FactorKind, FactorSpec, Family, Task, TASKS};
 
 /// Everything that can go wrong in this crate, with the values that explain it.
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {
-    #[error("unknown task {name:?}; valid tasks: {valid}")]
-    UnknownTask { name: String, valid: String },
+    #[error(transparent)]
+    UnknownTask(#[from] wsc_tasks::task::UnknownTask),
     #[error("action has {got} values, task {task} takes {expected}")]
     ActionLength {
         task: &'static str,

@@ -70,20 +70,31 @@ impl Default for LearnerConfig {
     }
 }
 
+/// A `[learner]` setting that cannot work.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LearnerConfigError {
+    #[error("learner.batch_size {got} outside 1..={max}")]
+    BatchSize { got: u32, max: u32 },
+    #[error("learner.{key} must be at least 1")]
+    Zero { key: &'static str },
+}
+
 impl LearnerConfig {
-    pub fn validate(&self) -> Result<(), String> {
-        if self.batch_size == 0 || self.batch_size > wsc_proto::messages::SampleRequest::MAX_BATCH {
-            return Err(format!(
-                "learner.batch_size {} outside 1..={}",
-                self.batch_size,
-                wsc_proto::messages::SampleRequest::MAX_BATCH
-            ));
+    pub fn validate(&self) -> Result<(), LearnerConfigError> {
+        let max = wsc_proto::messages::SampleRequest::MAX_BATCH;
+        if self.batch_size == 0 || self.batch_size > max {
+            return Err(LearnerConfigError::BatchSize {
+                got: self.batch_size,
+                max,
+            });
         }
         if self.publish_every == 0 {
-            return Err("learner.publish_every must be at least 1".into());
+            return Err(LearnerConfigError::Zero {
+                key: "publish_every",
+            });
         }
         if self.prefetch == 0 {
-            return Err("learner.prefetch must be at least 1".into());
+            return Err(LearnerConfigError::Zero { key: "prefetch" });
         }
         Ok(())
     }

@@ -132,6 +132,31 @@ impl Progress {
     }
 }
 
+impl Line {
+    /// The line as TensorBoard scalars; absent values are left out.
+    pub fn scalars(&self) -> Vec<(&'static str, f64)> {
+        let optional = [
+            ("loss/q1", self.q1_loss),
+            ("loss/q2", self.q2_loss),
+            ("loss/policy", self.policy_loss),
+            ("sac/alpha", self.alpha),
+            ("sac/mean_q", self.mean_q),
+            ("eval/final_distance", self.eval_final_distance),
+            ("eval/mean_distance", self.eval_mean_distance),
+            ("explore/latent_distance_final", self.latent_distance_final),
+        ];
+        let mut v = vec![
+            ("speed/updates_per_s", self.updates_per_s),
+            ("progress/updates", self.updates as f64),
+        ];
+        v.extend(optional.into_iter().filter_map(|(k, x)| Some((k, x?))));
+        if self.eval_episodes > 0 {
+            v.push(("eval/episodes", self.eval_episodes as f64));
+        }
+        v
+    }
+}
+
 /// The lines of a `metrics.jsonl`; an error names the file and the line that does not read as a [`Line`].
 pub fn read(path: &Path) -> anyhow::Result<Vec<Line>> {
     use anyhow::Context;

@@ -7,7 +7,6 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use wsc_envs::Task;
 use wsc_models::sac::Sac;
 use wsc_node::declare::declared;
 use wsc_node::network::Mode;
@@ -18,6 +17,8 @@ use wsc_proto::messages::SampleRequest;
 use wsc_proto::stats::{LearnerStats, Losses, RoleStats};
 use wsc_proto::topics::{Role, Topics};
 use wsc_proto::WireMessage;
+use wsc_tasks::Task;
+use wsc_tensorboard::EventWriter;
 use zenoh::qos::CongestionControl;
 use zenoh::{Session, Wait};
 
@@ -30,7 +31,7 @@ use crate::progress::{self, Progress};
 /// out.
 pub fn serve(options: &LearnerOptions, shutdown: &Shutdown) -> anyhow::Result<()> {
     let config = &options.learner;
-    config.validate().map_err(anyhow::Error::msg)?;
+    config.validate()?;
     let task = Task::by_name(&options.task)?;
     let topics = Topics::new(&options.run)?;
     if config.torch_threads > 0 {
@@ -161,6 +162,7 @@ fn serve_on(
         .version
         .store(state.version, std::sync::atomic::Ordering::Relaxed);
     let metrics_path = options.out.join("metrics.jsonl");
+    let mut tensorboard = Tensorboard::create(&options.out);
     let mut progress = Progress::starting_at(state.env_steps);
     let started = Instant::now();
     let mut last_line = (Instant::now(), sac.updates());
@@ -234,6 +236,7 @@ fn serve_on(
             if let Err(e) = progress::append(&metrics_path, &line) {
                 tracing::warn!("writing {}: {e}", metrics_path.display());
             }
+            tensorboard.write(&line);
             tracing::info!(
                 updates = line.updates,
                 env_steps = line.env_steps,
@@ -278,9 +281,39 @@ fn serve_on(
     let rate = (sac.updates() - last_line.1) as f64 / last_line.0.elapsed().as_secs_f64().max(1e-3);
     let line = progress.line(started.elapsed().as_secs_f64(), sac.updates(), rate);
     progress::append(&metrics_path, &line)?;
+    tensorboard.write(&line);
     save(options, sac, state, &progress)?;
     stats.publish(learner_stats(sac, state, &progress, last_stats, bad, None));
     Ok(())
+}
+
+/// `metrics.jsonl` again as TensorBoard scalars in `<out>/tensorboard/`, against env steps. Best effort:
+/// the JSON lines are the record, so a failing event file is logged once and given up.
+struct Tensorboard(Option<EventWriter>);
+
+impl Tensorboard {
+    fn create(out: &std::path::Path) -> Self {
+        let dir = out.join("tensorboard");
+        match EventWriter::create(&dir) {
+            Ok(w) => Self(Some(w)),
+            Err(e) => {
+                tracing::warn!("no TensorBoard events for this session: {e}");
+                Self(None)
+            }
+        }
+    }
+
+    fn write(&mut self, line: &progress::Line) {
+        let Some(w) = &mut self.0 else { return };
+        let step = i64::try_from(line.env_steps).unwrap_or(i64::MAX);
+        let written = w
+            .add_scalars(step, wsc_node::unix_time(), &line.scalars())
+            .and_then(|()| w.flush());
+        if let Err(e) = written {
+            tracing::warn!("TensorBoard events stopped: {e}");
+            self.0 = None;
+        }
+    }
 }
 
 fn save(

@@ -64,6 +64,8 @@ pub enum DisentangleError {
         path: PathBuf,
         source: serde_json::Error,
     },
+    #[error(transparent)]
+    TensorBoard(#[from] wsc_tensorboard::TensorBoardError),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> DisentangleError + '_ {
@@ -202,6 +204,32 @@ pub struct EvalRecord {
 }
 
 impl EvalRecord {
+    /// The record as TensorBoard scalars, per-factor values tagged with the factor's name.
+    pub fn scalars(&self, factor_names: &[String]) -> Vec<(String, f64)> {
+        let mut v = vec![
+            ("loss/discriminator".to_string(), self.discriminator_loss),
+            ("loss/encoder".to_string(), self.encoder_loss),
+            ("loss/generator".to_string(), self.generator_loss),
+            (
+                "speed/iterations_per_s".to_string(),
+                self.iterations_per_second,
+            ),
+        ];
+        let per_factor = [
+            ("pearson_train", &self.pearson_train),
+            ("pearson_eval", &self.pearson_eval),
+            ("pair_agreement", &self.pair_agreement),
+        ];
+        for (what, values) in per_factor {
+            for (name, value) in factor_names.iter().zip(values) {
+                if let Some(x) = value {
+                    v.push((format!("{what}/{name}"), *x));
+                }
+            }
+        }
+        v
+    }
+
     /// Mean pair agreement over the labelled factors: what `best/` is chosen by.
     pub fn mean_pair_agreement(&self) -> Option<f64> {
         mean(self.pair_agreement.iter().flatten().copied())
@@ -350,6 +378,12 @@ pub fn train(
         .truncate(!resume)
         .open(&jsonl_path)
         .map_err(io(&jsonl_path))?;
+    let tensorboard_dir = out.join("tensorboard");
+    if !resume {
+        // As for metrics.jsonl: a fresh run's curves must not continue a previous run's.
+        let _ = fs::remove_dir_all(&tensorboard_dir);
+    }
+    let mut tensorboard = wsc_tensorboard::EventWriter::create(&tensorboard_dir)?;
 
     let batch = config.model.batch;
     let mut last = Losses {
@@ -405,6 +439,14 @@ pub fn train(
                 serde_json::to_string(&e.record).unwrap_or_default()
             )
             .map_err(io(&jsonl_path))?;
+            let scalars = e.record.scalars(&config.factor_names);
+            let scalars: Vec<(&str, f64)> = scalars.iter().map(|(t, v)| (t.as_str(), *v)).collect();
+            tensorboard.add_scalars(
+                iteration as i64,
+                wsc_tensorboard::unix_time_now(),
+                &scalars,
+            )?;
+            tensorboard.flush()?;
             if let Some(score) = e.record.mean_pair_agreement() {
                 if best_agreement.is_none_or(|best| score > best) {
                     write_model_into(&best_dir, |dir| {

@@ -247,6 +247,8 @@ pub enum VaeError {
         path: PathBuf,
         source: tch::TchError,
     },
+    #[error(transparent)]
+    TensorBoard(#[from] wsc_tensorboard::TensorBoardError),
 }
 
 /// Trains on `images` (M x 48 x 48 x 3 uint8) and writes `vae.safetensors`, `model.json` and
@@ -286,6 +288,10 @@ pub fn train(
     let mut records = Vec::new();
     let log_path = out.join("losses.jsonl");
     let mut log = String::new();
+    // Training always starts afresh here, so the previous run's curves go, as losses.jsonl does.
+    let tensorboard_dir = out.join("tensorboard");
+    let _ = fs::remove_dir_all(&tensorboard_dir);
+    let mut tensorboard = wsc_tensorboard::EventWriter::create(&tensorboard_dir)?;
     for epoch in 1..=config.epochs {
         let start = Instant::now();
         let (mut total, mut recon, mut kl, mut batches) = (0.0, 0.0, 0.0, 0.0);
@@ -317,6 +323,18 @@ pub fn train(
         if !record.train_loss.is_finite() {
             return Err(VaeError::NonFinite { epoch });
         }
+        tensorboard.add_scalars(
+            epoch as i64,
+            wsc_tensorboard::unix_time_now(),
+            &[
+                ("loss/train", record.train_loss),
+                ("loss/train_reconstruction", record.train_reconstruction),
+                ("loss/train_kl", record.train_kl),
+                ("loss/test", record.test_loss),
+                ("speed/epoch_seconds", record.seconds),
+            ],
+        )?;
+        tensorboard.flush()?;
         log.push_str(&serde_json::to_string(&record).unwrap_or_default());
         log.push('\n');
         on_epoch(&record);

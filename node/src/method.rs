@@ -24,22 +24,26 @@ pub const SUPPORTED: [Method; 2] = [Method::Wsc, Method::Rig];
 /// a method this build cannot train.
 pub fn load(path: Option<&Path>) -> Result<Method, ConfigError> {
     let method: Method = config_file::load_section(path, "method")?;
-    check(method).map_err(|reason| ConfigError::Parse {
+    check(method).map_err(|e| ConfigError::Parse {
         path: path.map(Path::to_path_buf).unwrap_or_default(),
-        reason,
+        reason: e.to_string(),
     })?;
     Ok(method)
 }
 
-/// `Ok` for a method this build trains, otherwise a message that names the supported ones.
-pub fn check(method: Method) -> Result<(), String> {
+/// A method this build cannot train.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("method {method} is not implemented; the supported methods are {}", SUPPORTED.map(Method::name).join(", "))]
+pub struct UnsupportedMethod {
+    pub method: Method,
+}
+
+/// `Ok` for a method this build trains.
+pub fn check(method: Method) -> Result<(), UnsupportedMethod> {
     if SUPPORTED.contains(&method) {
         Ok(())
     } else {
-        Err(format!(
-            "method {method} is not implemented; the supported methods are {}",
-            SUPPORTED.map(Method::name).join(", ")
-        ))
+        Err(UnsupportedMethod { method })
     }
 }
 

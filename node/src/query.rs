@@ -10,10 +10,21 @@ use zenoh::{Session, Wait};
 #[derive(Debug)]
 pub enum Answer<T> {
     Reply(T),
-    /// A reply that is not a valid `T`, or an error reply; the text says which.
-    Bad(String),
+    /// A query that could not be sent, a reply that is not a valid `T`, or an error reply.
+    Bad(BadAnswer),
     /// Nobody answered within the timeout.
     NoAnswer,
+}
+
+/// Why an answer is of no use.
+#[derive(Debug, thiserror::Error)]
+pub enum BadAnswer {
+    #[error("query on {key}: {reason}")]
+    Query { key: String, reason: String },
+    #[error(transparent)]
+    Decode(#[from] wsc_proto::DecodeError),
+    #[error("error reply: {0}")]
+    ErrorReply(String),
 }
 
 /// Sends a query on `key` (with `payload` as its body, if any) and decodes the first reply.
@@ -29,7 +40,12 @@ pub fn ask<T: WireMessage>(
     }
     let replies = match get.wait() {
         Ok(r) => r,
-        Err(e) => return Answer::Bad(format!("query on {key}: {e}")),
+        Err(e) => {
+            return Answer::Bad(BadAnswer::Query {
+                key: key.to_string(),
+                reason: e.to_string(),
+            })
+        }
     };
     let Ok(reply) = replies.recv() else {
         return Answer::NoAnswer;
@@ -37,11 +53,10 @@ pub fn ask<T: WireMessage>(
     match reply.result() {
         Ok(sample) => match T::decode(&sample.payload().to_bytes()) {
             Ok(v) => Answer::Reply(v),
-            Err(e) => Answer::Bad(e.to_string()),
+            Err(e) => Answer::Bad(e.into()),
         },
-        Err(e) => Answer::Bad(format!(
-            "error reply: {}",
-            String::from_utf8_lossy(&e.payload().to_bytes())
+        Err(e) => Answer::Bad(BadAnswer::ErrorReply(
+            String::from_utf8_lossy(&e.payload().to_bytes()).into_owned(),
         )),
     }
 }

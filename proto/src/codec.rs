@@ -10,7 +10,7 @@ use bincode::Options;
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Bumped whenever any message type changes shape. Receivers refuse other versions outright.
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// The first bytes of every wsc binary message.
 pub const MAGIC: [u8; 4] = *b"WSC\x01";
@@ -55,7 +55,7 @@ impl MessageKind {
 
 /// Why a received message was refused. Each variant names the problem and carries the values that explain
 /// it, so a counter in stats and a log line are enough to debug a misbehaving peer.
-#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[derive(Debug, thiserror::Error, PartialEq)]
 pub enum DecodeError {
     #[error("message truncated: {got} bytes received, at least {needed} needed for the header")]
     Truncated { needed: usize, got: usize },
@@ -79,7 +79,10 @@ pub enum DecodeError {
     #[error("malformed {kind} body: {reason}")]
     Malformed { kind: &'static str, reason: String },
     #[error("invalid {kind}: {reason}")]
-    Invalid { kind: &'static str, reason: String },
+    Invalid {
+        kind: &'static str,
+        reason: crate::messages::Invalid,
+    },
     #[error("stats schema version {got}, but this build reads {expected}")]
     StatsSchema { got: u16, expected: u16 },
 }
@@ -93,7 +96,7 @@ pub trait WireMessage: Serialize + DeserializeOwned {
 
     /// Checks invariants that the type system cannot (consistent lengths and so on). Called by
     /// [`WireMessage::decode`] so a receiver never sees an inconsistent value.
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), crate::messages::Invalid> {
         Ok(())
     }
 

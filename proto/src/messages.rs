@@ -20,18 +20,15 @@ pub struct ActorId {
     pub epoch: u32,
 }
 
-/// One episode (or a chunk of one) rolled out by an actor.
+/// One whole episode rolled out by an actor.
 ///
 /// With `steps` transitions there are `steps + 1` frames, achieved latents and factor rows: index `t`
 /// is the state before action `t`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Episode {
     pub actor: ActorId,
-    /// Counts episodes per actor epoch; with `chunk` it identifies this message.
+    /// Counts episodes per actor epoch; with `actor` it identifies this message.
     pub episode_index: u64,
-    /// Position of this chunk within the episode, and how many chunks the episode has.
-    pub chunk: u32,
-    pub chunks: u32,
     /// The environment seed the episode was reset with (reproduces it exactly).
     pub seed: u64,
     pub task: String,
@@ -71,15 +68,9 @@ impl WireMessage for Episode {
     /// A Door episode (101 frames) is about 0.7 MB; this leaves room for longer custom horizons.
     const MAX_BODY_BYTES: u64 = 32 * MIB;
 
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), Invalid> {
         let steps = self.steps as usize;
         let states = steps + 1;
-        if self.chunks == 0 || self.chunk >= self.chunks {
-            return Err(format!(
-                "chunk {} of {} does not exist",
-                self.chunk, self.chunks
-            ));
-        }
         check_len("frames", self.frames.len(), states * IMAGE_BYTES)?;
         check_len(
             "actions",
@@ -103,7 +94,7 @@ impl WireMessage for Episode {
             states * self.latent_dim as usize,
         )?;
         if self.steps == 0 {
-            return Err("an episode needs at least one step".to_string());
+            return Err(Invalid::NoSteps);
         }
         check_finite("actions", &self.actions)?;
         check_finite("observation_latents", &self.observation_latents)?;
@@ -175,13 +166,12 @@ impl WireMessage for SampleRequest {
     const KIND: MessageKind = MessageKind::SampleRequest;
     const MAX_BODY_BYTES: u64 = 1024;
 
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), Invalid> {
         if self.batch_size == 0 || self.batch_size > Self::MAX_BATCH {
-            return Err(format!(
-                "batch size {} outside 1..={}",
-                self.batch_size,
-                Self::MAX_BATCH
-            ));
+            return Err(Invalid::BatchSize {
+                got: self.batch_size,
+                max: Self::MAX_BATCH,
+            });
         }
         Ok(())
     }
@@ -239,7 +229,7 @@ impl WireMessage for SampleReply {
     /// 4096 transitions of two images each is 57 MB.
     const MAX_BODY_BYTES: u64 = 64 * MIB;
 
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), Invalid> {
         let SampleReply::Batch(b) = self else {
             return Ok(());
         };
@@ -306,13 +296,16 @@ impl WireMessage for Weights {
     /// The SAC policy is about 1.5 MB and the VAE about 2 MB in f32.
     const MAX_BODY_BYTES: u64 = 64 * MIB;
 
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), Invalid> {
         for t in &self.tensors {
             let elements = t
                 .shape
                 .iter()
                 .try_fold(1usize, |acc, &d| acc.checked_mul(d as usize))
-                .ok_or_else(|| format!("tensor {}: shape {:?} overflows", t.name, t.shape))?;
+                .ok_or_else(|| Invalid::ShapeOverflow {
+                    tensor: t.name.clone(),
+                    shape: t.shape.clone(),
+                })?;
             check_len(&format!("tensor {}", t.name), t.data.len(), elements)?;
             check_finite(&t.name, &t.data)?;
         }
@@ -320,18 +313,47 @@ impl WireMessage for Weights {
     }
 }
 
-fn check_len(what: &str, got: usize, expected: usize) -> Result<(), String> {
+/// What is wrong with a message that decoded but does not hold together.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Invalid {
+    #[error("{what} has {got} elements, the header implies {expected}")]
+    Length {
+        what: String,
+        got: usize,
+        expected: usize,
+    },
+    #[error("{what}[{index}] is {value}")]
+    NonFinite {
+        what: String,
+        index: usize,
+        value: f32,
+    },
+    #[error("an episode needs at least one step")]
+    NoSteps,
+    #[error("batch size {got} outside 1..={max}")]
+    BatchSize { got: u32, max: u32 },
+    #[error("tensor {tensor}: shape {shape:?} overflows")]
+    ShapeOverflow { tensor: String, shape: Vec<u32> },
+}
+
+fn check_len(what: &str, got: usize, expected: usize) -> Result<(), Invalid> {
     if got != expected {
-        return Err(format!(
-            "{what} has {got} elements, the header implies {expected}"
-        ));
+        return Err(Invalid::Length {
+            what: what.to_string(),
+            got,
+            expected,
+        });
     }
     Ok(())
 }
 
-fn check_finite(what: &str, values: &[f32]) -> Result<(), String> {
+fn check_finite(what: &str, values: &[f32]) -> Result<(), Invalid> {
     match values.iter().position(|v| !v.is_finite()) {
-        Some(i) => Err(format!("{what}[{i}] is {}", values[i])),
+        Some(index) => Err(Invalid::NonFinite {
+            what: what.to_string(),
+            index,
+            value: values[index],
+        }),
         None => Ok(()),
     }
 }

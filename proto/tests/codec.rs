@@ -12,8 +12,6 @@ fn episode(steps: u32) -> Episode {
             epoch: 3,
         },
         episode_index: 7,
-        chunk: 0,
-        chunks: 1,
         seed: 42,
         task: "push1".into(),
         policy_version: 11,
@@ -237,8 +235,8 @@ fn inconsistent_shapes_are_invalid() {
     match Episode::decode(&e.encode()) {
         Err(DecodeError::Invalid {
             kind: "episode",
-            reason,
-        }) => assert!(reason.contains("frames"), "{reason}"),
+            reason: Invalid::Length { what, .. },
+        }) => assert_eq!(what, "frames"),
         other => panic!("{other:?}"),
     }
     let mut e = episode(3);

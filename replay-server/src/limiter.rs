@@ -15,6 +15,19 @@ use crate::config::LimiterConfig;
 #[error("rate limiter configuration refused: {0}")]
 pub struct LimiterError(pub String);
 
+/// Why the limiter holds an insert or a sample back.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NotNow {
+    #[error("the learner is behind: {owed:.0} samples owed, the window allows {window:.0} (waiting for it to sample)")]
+    LearnerBehind { owed: f64, window: f64 },
+    #[error("batch {batch} exceeds the limiter's max_batch {max}")]
+    BatchTooLarge { batch: u32, max: u32 },
+    #[error("warming up: {stored} of {min_size} transitions stored")]
+    WarmingUp { stored: u64, min_size: u64 },
+    #[error("the actors are behind: sampling {batch} more would exceed the ratio of {samples_per_insert} samples per insert by more than the tolerance (waiting for new episodes)")]
+    ActorsBehind { batch: u32, samples_per_insert: f64 },
+}
+
 /// The counters a checkpoint carries, so the ratio continues after a restore instead of firing a burst
 /// of updates on old data (sheeprl#280).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
@@ -112,45 +125,42 @@ impl RateLimiter {
     }
 
     /// May an actor start an episode of `steps` steps now? `Err` says why not.
-    pub fn may_insert(&self, steps: u64) -> Result<(), String> {
+    pub fn may_insert(&self, steps: u64) -> Result<(), NotNow> {
         let after = self.diff() + steps as f64 * self.config.samples_per_insert;
         let max = self.centre() + self.window();
         if after <= max {
             Ok(())
         } else {
-            Err(format!(
-                "the learner is behind: {:.0} samples owed, the window allows {:.0} (waiting for it \
-                 to sample)",
-                after - self.centre(),
-                self.window()
-            ))
+            Err(NotNow::LearnerBehind {
+                owed: after - self.centre(),
+                window: self.window(),
+            })
         }
     }
 
     /// May a batch of `batch` be sampled from `stored` transitions now? `Err` says why not.
-    pub fn may_sample(&self, stored: u64, batch: u32) -> Result<(), String> {
+    pub fn may_sample(&self, stored: u64, batch: u32) -> Result<(), NotNow> {
         if batch > self.config.max_batch {
-            return Err(format!(
-                "batch {batch} exceeds the limiter's max_batch {}",
-                self.config.max_batch
-            ));
+            return Err(NotNow::BatchTooLarge {
+                batch,
+                max: self.config.max_batch,
+            });
         }
         if stored < self.config.min_size {
-            return Err(format!(
-                "warming up: {stored} of {} transitions stored",
-                self.config.min_size
-            ));
+            return Err(NotNow::WarmingUp {
+                stored,
+                min_size: self.config.min_size,
+            });
         }
         let after = self.diff() - batch as f64;
         let min = self.centre() - self.window();
         if after >= min {
             Ok(())
         } else {
-            Err(format!(
-                "the actors are behind: sampling {batch} more would exceed the ratio of {} samples per \
-                 insert by more than the tolerance (waiting for new episodes)",
-                self.config.samples_per_insert
-            ))
+            Err(NotNow::ActorsBehind {
+                batch,
+                samples_per_insert: self.config.samples_per_insert,
+            })
         }
     }
 
@@ -184,14 +194,17 @@ mod tests {
     fn holds_the_ratio_after_the_warm_up() {
         let mut l = RateLimiter::new(&config(4.0, 100, 60.0, 16), 1000, 50).unwrap();
         // Warm-up: inserts are admitted up to min_size + tolerance, nothing may be sampled.
-        assert!(l.may_sample(0, 16).unwrap_err().contains("warming up"));
+        assert!(matches!(l.may_sample(0, 16), Err(NotNow::WarmingUp { .. })));
         let mut stored = 0;
         while l.may_insert(50).is_ok() {
             l.record_insert(50);
             stored += 50;
         }
         assert!((100..=160).contains(&stored), "{stored}");
-        assert!(l.may_insert(50).unwrap_err().contains("learner is behind"));
+        assert!(matches!(
+            l.may_insert(50),
+            Err(NotNow::LearnerBehind { .. })
+        ));
         // Sample until refused; the sampled count then matches the ratio within the window.
         let mut sampled = 0;
         while l.may_sample(stored, 16).is_ok() {
@@ -203,10 +216,10 @@ mod tests {
             (sampled as f64 - owed).abs() <= 60.0 * 4.0 + 16.0,
             "{sampled} vs {owed}"
         );
-        assert!(l
-            .may_sample(stored, 16)
-            .unwrap_err()
-            .contains("actors are behind"));
+        assert!(matches!(
+            l.may_sample(stored, 16),
+            Err(NotNow::ActorsBehind { .. })
+        ));
         assert!(l.may_insert(50).is_ok());
     }
 

@@ -12,9 +12,9 @@
 //! `r = -||e_I(s_{t+1}) - z_g||_2` (RIG: the VAE means).
 
 use rand::Rng;
-use wsc_envs::Task;
 use wsc_node::method::{self, Method};
 use wsc_proto::messages::{TransitionBatch, IMAGE_BYTES};
+use wsc_tasks::Task;
 
 use crate::config::RelabelConfig;
 use crate::store::EpisodeStore;
@@ -27,6 +27,17 @@ pub enum GoalSource {
     Future,
 }
 
+/// A `[replay.relabel]` setting, or a method, that relabelling cannot work with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RelabelError {
+    #[error(transparent)]
+    Method(#[from] method::UnsupportedMethod),
+    #[error("relabel.{what} is {value}; it must lie in [0, 1]")]
+    Fraction { what: &'static str, value: f32 },
+    #[error("relabel fractions add up to {} (rollout {rollout} + prior {prior}); at most 1", rollout + prior)]
+    Sum { rollout: f32, prior: f32 },
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Relabeller {
     method: Method,
@@ -35,7 +46,7 @@ pub struct Relabeller {
 }
 
 impl Relabeller {
-    pub fn new(config: &RelabelConfig, task: &Task, method: Method) -> Result<Self, String> {
+    pub fn new(config: &RelabelConfig, task: &Task, method: Method) -> Result<Self, RelabelError> {
         method::check(method)?;
         let rollout = config.rollout_goal_fraction;
         let prior = config
@@ -46,14 +57,11 @@ impl Relabeller {
             ("prior_goal_fraction", prior),
         ] {
             if !(0.0..=1.0).contains(&v) {
-                return Err(format!("relabel.{what} is {v}; it must lie in [0, 1]"));
+                return Err(RelabelError::Fraction { what, value: v });
             }
         }
         if rollout + prior > 1.0 + 1e-6 {
-            return Err(format!(
-                "relabel fractions add up to {} (rollout {rollout} + prior {prior}); at most 1",
-                rollout + prior
-            ));
+            return Err(RelabelError::Sum { rollout, prior });
         }
         Ok(Self {
             method,
@@ -240,7 +248,7 @@ mod tests {
         // Uniform[0, 1] would give mean 0.5 and variance 1/12.
         assert!(mean.abs() < 0.05 && (var - 1.0).abs() < 0.1, "{mean} {var}");
         let err = Relabeller::new(&config, task, Method::SkewFit).unwrap_err();
-        assert!(err.contains("not implemented"), "{err}");
+        assert!(err.to_string().contains("not implemented"), "{err}");
     }
 
     #[test]
@@ -252,8 +260,9 @@ mod tests {
             rollout_goal_fraction: 0.7,
             prior_goal_fraction: Some(0.5),
         };
-        assert!(Relabeller::new(&bad, push3, Method::Wsc)
-            .unwrap_err()
-            .contains("add up to"));
+        assert!(matches!(
+            Relabeller::new(&bad, push3, Method::Wsc),
+            Err(RelabelError::Sum { .. })
+        ));
     }
 }

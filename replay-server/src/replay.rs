@@ -6,15 +6,15 @@ use std::path::Path;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use wsc_envs::Task;
 use wsc_node::method::Method;
 use wsc_proto::messages::{Admission, Episode, SampleReply, SampleRequest};
 use wsc_proto::stats::{GoalSourceFractions, PolicyLag, ReplayStats};
 use wsc_proto::{WireMessage, PROTOCOL_VERSION};
+use wsc_tasks::Task;
 
 use crate::checkpoint::{self, Counters, Header};
 use crate::config::ReplayConfig;
-use crate::limiter::RateLimiter;
+use crate::limiter::{NotNow, RateLimiter};
 use crate::relabel::Relabeller;
 use crate::store::EpisodeStore;
 
@@ -49,8 +49,7 @@ pub struct Replay {
 impl Replay {
     pub fn new(task: &'static Task, method: Method, config: ReplayConfig) -> anyhow::Result<Self> {
         let limiter = RateLimiter::new(&config.limiter, config.capacity, task.horizon() as u64)?;
-        let relabeller =
-            Relabeller::new(&config.relabel, task, method).map_err(anyhow::Error::msg)?;
+        let relabeller = Relabeller::new(&config.relabel, task, method)?;
         Ok(Self {
             task,
             method,
@@ -103,13 +102,6 @@ impl Replay {
                 e.actor.id, e.goal_dim, self.method, self.task.name
             ));
         }
-        if e.chunks != 1 {
-            self.counters.bad_messages += 1;
-            return Insert::Refused(format!(
-                "episode from {} comes in {} chunks; this server takes whole episodes",
-                e.actor.id, e.chunks
-            ));
-        }
         let lag = self.learner_version.saturating_sub(e.policy_version);
         if lag > self.config.max_policy_lag {
             self.counters.stale_episodes += 1;
@@ -127,9 +119,9 @@ impl Replay {
                 self.actor_versions.insert(actor, version);
                 Insert::Stored { evicted }
             }
-            Err(reason) => {
+            Err(mismatch) => {
                 self.counters.bad_messages += 1;
-                Insert::Refused(reason)
+                Insert::Refused(mismatch.to_string())
             }
         }
     }
@@ -142,7 +134,7 @@ impl Replay {
             },
             Err(reason) => Admission {
                 admitted: false,
-                reason,
+                reason: reason.to_string(),
             },
         }
     }
@@ -159,8 +151,9 @@ impl Replay {
         }
         self.learner_version = self.learner_version.max(request.learner_version);
         let stored = self.store.transitions();
-        if let Err(reason) = self.limiter.may_sample(stored, request.batch_size) {
-            if request.batch_size > self.limiter.max_batch() {
+        if let Err(not_now) = self.limiter.may_sample(stored, request.batch_size) {
+            let reason = not_now.to_string();
+            if let NotNow::BatchTooLarge { .. } = not_now {
                 return SampleReply::Refused { reason };
             }
             return SampleReply::NotReady {
@@ -214,7 +207,7 @@ impl Replay {
                 .insert(e)
                 .map_err(|reason| checkpoint::CheckpointError::Corrupt {
                     path: dir.join(checkpoint::FILE_NAME),
-                    reason,
+                    reason: reason.to_string(),
                 })?;
         }
         self.store = store;

@@ -12,7 +12,6 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use wsc_envs::Task;
 use wsc_node::declare::declared;
 use wsc_node::network::Mode;
 use wsc_node::shutdown::Shutdown;
@@ -21,6 +20,7 @@ use wsc_proto::messages::{Episode, SampleReply, SampleRequest};
 use wsc_proto::stats::RoleStats;
 use wsc_proto::topics::{Role, Topics};
 use wsc_proto::WireMessage;
+use wsc_tasks::Task;
 use zenoh::{Session, Wait};
 
 use crate::checkpoint::{self, Counters};

@@ -6,6 +6,14 @@ use std::collections::VecDeque;
 
 use wsc_proto::messages::Episode;
 
+/// An episode whose shapes differ from the stored ones.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("episode shapes {got:?} differ from the stored episodes' {want:?}")]
+pub struct ShapeMismatch {
+    pub got: Shapes,
+    pub want: Shapes,
+}
+
 /// The shapes every episode of one run must share.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Shapes {
@@ -65,19 +73,20 @@ impl EpisodeStore {
     }
 
     /// Checks that `e` has this store's shapes (the first episode sets them).
-    pub fn check(&self, e: &Episode) -> Result<(), String> {
+    pub fn check(&self, e: &Episode) -> Result<(), ShapeMismatch> {
         let got = Shapes::of(e);
         match &self.shapes {
-            Some(want) if *want != got => Err(format!(
-                "episode shapes {got:?} differ from the stored episodes' {want:?}"
-            )),
+            Some(want) if *want != got => Err(ShapeMismatch {
+                got,
+                want: want.clone(),
+            }),
             _ => Ok(()),
         }
     }
 
     /// Stores `e` (already validated) and evicts old episodes beyond capacity; returns how many
     /// transitions were evicted.
-    pub fn insert(&mut self, e: Episode) -> Result<u64, String> {
+    pub fn insert(&mut self, e: Episode) -> Result<u64, ShapeMismatch> {
         self.check(&e)?;
         if self.shapes.is_none() {
             self.shapes = Some(Shapes::of(&e));
@@ -122,8 +131,6 @@ pub(crate) mod tests {
                 epoch: 0,
             },
             episode_index: index,
-            chunk: 0,
-            chunks: 1,
             seed: index,
             task: "push1".into(),
             policy_version: index,
@@ -166,7 +173,8 @@ pub(crate) mod tests {
         s.insert(episode(0, 10)).unwrap();
         let mut other = episode(1, 10);
         other.task = "door".into();
-        assert!(s.insert(other).unwrap_err().contains("differ"));
+        let mismatch = s.insert(other).unwrap_err();
+        assert_ne!(mismatch.got, mismatch.want);
         assert_eq!(s.episode_count(), 1);
     }
 }

@@ -318,3 +318,31 @@ impl StatsWatch {
 /// How long a test waits for a process to report something, start-up (libtorch, MuJoCo, the first
 /// batches) included.
 pub const STATS_WAIT: Duration = Duration::from_secs(120);
+
+/// What TensorBoard itself reads under `logdir` (`tests/python/tensorboard_scalars.py`, with the
+/// `tensorboard` package deploy/setup installs): run -> tag -> [step, value] points.
+pub fn tensorboard_scalars(logdir: &Path) -> serde_json::Value {
+    let python = std::env::var("WSC_PYTHON").expect("WSC_PYTHON is set by deploy/setup");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/python/tensorboard_scalars.py");
+    let out = Command::new(python)
+        .arg(script)
+        .arg(logdir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "TensorBoard's reader failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// The steps of `tag` in TensorBoard run `run` of a [`tensorboard_scalars`] answer.
+pub fn steps(scalars: &serde_json::Value, run: &str, tag: &str) -> Vec<u64> {
+    scalars[run][tag]
+        .as_array()
+        .unwrap_or_else(|| panic!("no {run}/{tag} in {scalars}"))
+        .iter()
+        .map(|p| p[0].as_u64().unwrap())
+        .collect()
+}

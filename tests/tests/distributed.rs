@@ -231,6 +231,11 @@ fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     terminate_cleanly([&mut a0, &mut a1, &mut learner, &mut replay]);
     assert!(Path::new(&r.path("learner/checkpoint/state.json")).exists());
     assert!(Path::new(&r.path("learner/checkpoint/policy.safetensors")).exists());
+    // TensorBoard opens the learner's folder: its progress lines, against env steps, in one run.
+    let scalars = wsc_tests::tensorboard_scalars(Path::new(&r.path("learner")));
+    let updates = wsc_tests::steps(&scalars, "tensorboard", "progress/updates");
+    assert!(!updates.is_empty() && updates.is_sorted(), "{updates:?}");
+    assert!(!wsc_tests::steps(&scalars, "tensorboard", "loss/q1").is_empty());
     assert!(Path::new(&r.path("learner/metrics.jsonl")).exists());
     assert!(Path::new(&r.path("replay/replay.ckpt")).exists());
     assert_eq!(
@@ -356,8 +361,6 @@ fn episode(steps: u32) -> Episode {
             epoch: 0,
         },
         episode_index: 0,
-        chunk: 0,
-        chunks: 1,
         seed: 1,
         task: "push1".into(),
         policy_version: 0,

@@ -36,8 +36,6 @@ fn episode(index: u64, latents: usize) -> Episode {
             epoch: 0,
         },
         episode_index: index,
-        chunk: 0,
-        chunks: 1,
         seed: index,
         task: "push1".into(),
         policy_version: index,

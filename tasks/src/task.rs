@@ -3,7 +3,13 @@
 
 use serde::Serialize;
 
-use crate::EnvError;
+/// A task name that is not in the table.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown task {name:?}; valid tasks: {valid}")]
+pub struct UnknownTask {
+    pub name: String,
+    pub valid: String,
+}
 
 /// The scene a task is built on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -98,11 +104,11 @@ pub const DEFAULT_TABLE_COLOR: usize = 0;
 
 impl Task {
     /// Looks a task up by name; the error lists every valid name.
-    pub fn by_name(name: &str) -> Result<&'static Task, EnvError> {
+    pub fn by_name(name: &str) -> Result<&'static Task, UnknownTask> {
         TASKS
             .iter()
             .find(|t| t.name == name)
-            .ok_or_else(|| EnvError::UnknownTask {
+            .ok_or_else(|| UnknownTask {
                 name: name.to_string(),
                 valid: TASKS.iter().map(|t| t.name).collect::<Vec<_>>().join(", "),
             })
@@ -137,26 +143,26 @@ impl Task {
             Family::Pickup => vec![
                 pos(
                     "hand_y",
-                    crate::scene::PICKUP_HAND_BOX.1[0],
-                    crate::scene::PICKUP_HAND_BOX.1[1],
+                    crate::geometry::PICKUP_HAND_BOX.1[0],
+                    crate::geometry::PICKUP_HAND_BOX.1[1],
                     true,
                 ),
                 pos(
                     "hand_z",
-                    crate::scene::PICKUP_HAND_BOX.2[0],
-                    crate::scene::PICKUP_HAND_BOX.2[1],
+                    crate::geometry::PICKUP_HAND_BOX.2[0],
+                    crate::geometry::PICKUP_HAND_BOX.2[1],
                     true,
                 ),
                 pos("obj_y", 0.55, 0.65, true),
                 pos(
                     "obj_z",
-                    crate::scene::PICKUP_OBJECT_REST_Z.into(),
-                    crate::scene::pickup_max_object_z().into(),
+                    crate::geometry::PICKUP_OBJECT_REST_Z.into(),
+                    crate::geometry::pickup_max_object_z().into(),
                     true,
                 ),
             ],
             Family::Door => {
-                let b = crate::scene::DOOR_HAND_BOX;
+                let b = crate::geometry::DOOR_HAND_BOX;
                 vec![
                     pos("hand_x", b.0[0], b.0[1], false),
                     pos("hand_y", b.1[0], b.1[1], false),
