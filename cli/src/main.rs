@@ -16,7 +16,6 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod commands;
-mod plot;
 
 #[derive(Debug, Parser)]
 #[command(

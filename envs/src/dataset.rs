@@ -303,17 +303,18 @@ pub fn generate(
     )?;
     progress(Phase::Writing, 2, 3);
     let preview_path = out.join("preview.png");
-    write_atomically(&preview_path, |w| {
-        crate::preview::preview_png(
-            &train.images,
-            &train.factors,
-            &names,
-            PREVIEW_COLUMNS,
-            PREVIEW_ROWS,
-            w,
-        )
-        .map_err(std::io::Error::other)
-    })?;
+    crate::preview::write_preview(
+        &preview_path,
+        &format!(
+            "{}: the first training images and their factors",
+            config.task.name
+        ),
+        &train.images,
+        &train.factors,
+        &specs,
+        PREVIEW_COLUMNS,
+        PREVIEW_ROWS,
+    )?;
     progress(Phase::Writing, 3, 3);
     tracing::info!(
         flipped,

@@ -20,7 +20,6 @@
 
 pub mod dataset;
 pub mod env;
-pub mod font;
 pub mod npz;
 pub mod preview;
 pub mod render_threads;
@@ -63,6 +62,8 @@ pub enum EnvError {
     Unstable { task: &'static str, reason: String },
     #[error("{0}")]
     Dataset(String),
+    #[error(transparent)]
+    Plot(#[from] wsc_plots::PlotError),
     #[error("{path}: {source}")]
     Io {
         path: std::path::PathBuf,

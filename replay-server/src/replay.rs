@@ -230,9 +230,9 @@ impl Replay {
         let goals: u64 = c.goal_sources.iter().sum();
         let fraction = |n: u64| n as f64 / goals as f64;
         ReplayStats {
-            stored_transitions: self.store.transitions() as u64,
+            stored_transitions: self.store.transitions(),
             stored_episodes: self.store.episode_count() as u64,
-            capacity: self.config.capacity as u64,
+            capacity: self.config.capacity,
             inserted_transitions: c.inserted_transitions,
             inserted_episodes: c.inserted_episodes,
             evicted_transitions: c.evicted_transitions,

@@ -35,6 +35,18 @@ pub enum FactorKind {
     Color { count: usize },
 }
 
+impl FactorKind {
+    /// The unit's symbol, empty for the unitless light level.
+    pub fn unit(self) -> &'static str {
+        match self {
+            FactorKind::Position => "m",
+            FactorKind::Angle => "rad",
+            FactorKind::Light => "",
+            FactorKind::Color { .. } => "idx",
+        }
+    }
+}
+
 /// One factor of variation f_k.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FactorSpec {
@@ -210,6 +222,15 @@ impl Task {
             Family::Push { .. } | Family::Pickup => vec![2, 3],
             Family::Door => vec![3],
         }
+    }
+
+    /// The unit of goal distances (over the factors of interest), for axis labels: the factors' shared
+    /// unit, or `None` when they have none in common.
+    pub fn distance_unit(&self) -> Option<&'static str> {
+        let factors = self.factors();
+        let mut units = self.interest().into_iter().map(|i| factors[i].kind.unit());
+        let first = units.next()?;
+        (!first.is_empty() && units.all(|u| u == first)).then_some(first)
     }
 
     /// Episode length in control steps (reference `max_path_length`).

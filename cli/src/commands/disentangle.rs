@@ -11,7 +11,7 @@ use wsc_models::disentangle::{
 };
 use wsc_models::rank_pairing::RankPairingConfig;
 
-use crate::plot::{line_chart, Series};
+use wsc_plots::{ImageGrid, LegendCorner, LineFigure, Reference, RgbView, Series, Tile};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -262,10 +262,8 @@ fn write_traversals(
     path: &std::path::Path,
     names: &[String],
 ) -> anyhow::Result<()> {
-    use wsc_envs::font::{draw_text, CELL_WIDTH, LINE_HEIGHT};
-    use wsc_envs::preview::{draw_zoomed, write_rgb_png};
     let (_, _vs, generator) = disentangle::load_generator(out)?;
-    let (rows, steps) = (names.len() * TRAVERSAL_BASES, TRAVERSAL_STEPS);
+    let steps = TRAVERSAL_STEPS;
     let images = wsc_models::rank_pairing::traversals(
         &generator,
         names.len() as i64,
@@ -273,55 +271,54 @@ fn write_traversals(
         steps as i64,
         0,
     );
-    const PAD: usize = 4;
-    let tile = 48 * TRAVERSAL_ZOOM;
-    let label_w = names.iter().map(|n| n.len()).max().unwrap_or(1) * CELL_WIDTH * 2 + 2 * PAD;
-    let (width, height) = (label_w + steps * (tile + PAD), PAD + rows * (tile + PAD));
-    let mut canvas = vec![24u8; width * height * 3];
-    for r in 0..rows {
-        let oy = PAD + r * (tile + PAD);
-        let label = &names[r / TRAVERSAL_BASES];
-        let text_y = oy + tile / 2 - LINE_HEIGHT;
-        draw_text(&mut canvas, width, PAD, text_y, label, 2, [235, 235, 235]);
-        for c in 0..steps {
-            let image = &images[(r * steps + c) * 48 * 48 * 3..][..48 * 48 * 3];
-            let ox = label_w + c * (tile + PAD);
-            draw_zoomed(&mut canvas, width, ox, oy, image, TRAVERSAL_ZOOM);
-        }
-    }
-    let file = std::fs::File::create(path)?;
-    write_rgb_png(width, height, &canvas, std::io::BufWriter::new(file))?;
+    let tiles = images
+        .chunks_exact(48 * 48 * 3)
+        .map(|pixels| Tile::new(RgbView::new(48, 48, pixels)))
+        .collect();
+    let mut grid = ImageGrid::new(tiles, steps, TRAVERSAL_ZOOM as u32);
+    grid.title = Some("latent traversals: one latent swept, the others fixed".into());
+    grid.row_labels = names
+        .iter()
+        .flat_map(|n| std::iter::repeat_n(format!("z of {n}"), TRAVERSAL_BASES))
+        .collect();
+    grid.column_labels = (0..steps)
+        .map(|c| format!("{:+.1}", -2.0 + 4.0 * c as f64 / (steps - 1) as f64))
+        .collect();
+    wsc_plots::write_image_grid(&grid, path)?;
     Ok(())
 }
 
+/// `correlation.png`: per factor, Pearson's r between its latent and its true value on the evaluation
+/// images, over the iterations of this session.
 fn write_correlation_chart(
     path: &std::path::Path,
     names: &[String],
     records: &[EvalRecord],
 ) -> anyhow::Result<()> {
-    let series: Vec<Series> = names
+    let mut figure = LineFigure::new(
+        "disentanglement: latent k against factor k (evaluation images)",
+        "training iteration",
+        "Pearson correlation",
+    );
+    figure.y_range = Some((-1.0, 1.0));
+    figure.legend = LegendCorner::LowerRight;
+    figure
+        .references
+        .push(Reference::new("no correlation", 0.0));
+    figure.series = names
         .iter()
         .enumerate()
-        .map(|(k, name)| Series {
-            name: name.clone(),
-            points: records
+        .map(|(k, name)| {
+            let points = records
                 .iter()
                 .filter_map(|r| {
-                    r.pearson_eval
-                        .get(k)
-                        .copied()
-                        .flatten()
-                        .map(|v| (r.iteration as f64, v))
+                    let v = r.pearson_eval.get(k).copied().flatten()?;
+                    Some((r.iteration as f64, v))
                 })
-                .collect(),
+                .collect();
+            Series::new(name.clone(), points)
         })
         .collect();
-    let file = std::fs::File::create(path)?;
-    line_chart(
-        "eval pearson(latent k, factor k) vs iteration",
-        &series,
-        (-1.0, 1.0),
-        std::io::BufWriter::new(file),
-    )?;
+    wsc_plots::write_line_figure(&figure, path)?;
     Ok(())
 }

@@ -3,7 +3,7 @@
 use std::process::ExitCode;
 
 use anyhow::Context;
-use wsc_envs::{FactorKind, Task, TASKS};
+use wsc_envs::{Task, TASKS};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -55,12 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .iter()
             .enumerate()
             .map(|(i, f)| {
-                let unit = match f.kind {
-                    FactorKind::Position => "m",
-                    FactorKind::Angle => "rad",
-                    FactorKind::Light => "",
-                    FactorKind::Color { .. } => "idx",
-                };
+                let unit = f.kind.unit();
                 let star = if f.labelled { "*" } else { "" };
                 let text = format!("{}{star} {}..{}{unit}", f.name, f.low, f.high);
                 if interest.contains(&i) {

@@ -14,7 +14,7 @@ use wsc_actor::rollout::{episode_seed, run_episode, Goal};
 use wsc_envs::{Env, Task};
 use wsc_models::sac::SacConfig;
 
-use crate::plot::{line_chart, Series};
+use wsc_plots::{LineFigure, Reference, Series};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -237,6 +237,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     write_curve(
         &info.learner.join("metrics.jsonl"),
         &args.run.join("curve.png"),
+        task,
+        initial,
     )?;
     println!(
         "wrote {} and {}",
@@ -250,7 +252,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 /// hold at least `EVAL_POOL` evaluation episodes (a 10 s line has only a few), and the pool's mean is
 /// drawn at its last env-step count. `curve_latent.png` draws the exploration episodes' final distance
 /// in the normalised goal space, which every line carries.
-fn write_curve(metrics: &Path, out: &Path) -> anyhow::Result<()> {
+fn write_curve(metrics: &Path, out: &Path, task: &Task, before_acting: f64) -> anyhow::Result<()> {
     const EVAL_POOL: f64 = 10.0;
     let (mut finals, mut means, mut latent) = (Vec::new(), Vec::new(), Vec::new());
     let (mut n, mut final_sum, mut mean_sum) = (0.0, 0.0, 0.0);
@@ -271,41 +273,28 @@ fn write_curve(metrics: &Path, out: &Path) -> anyhow::Result<()> {
             (n, final_sum, mean_sum) = (0.0, 0.0, 0.0);
         }
     }
-    let top = |points: &[&Vec<(f64, f64)>]| {
-        points
-            .iter()
-            .flat_map(|p| p.iter().map(|q| q.1))
-            .fold(0.0f64, f64::max)
-            .max(1e-3)
-            * 1.1
-    };
-    let limit = top(&[&finals, &means]);
-    line_chart(
-        "eval goal distance (true, raw units) vs env steps",
-        &[
-            Series {
-                name: "final".into(),
-                points: finals,
-            },
-            Series {
-                name: "episode mean".into(),
-                points: means,
-            },
-        ],
-        (0.0, limit),
-        std::io::BufWriter::new(std::fs::File::create(out)?),
-    )?;
-    let limit = top(&[&latent]);
-    line_chart(
-        "exploration final distance in goal space vs env steps",
-        &[Series {
-            name: "latent".into(),
-            points: latent,
-        }],
-        (0.0, limit),
-        std::io::BufWriter::new(std::fs::File::create(
-            out.with_file_name("curve_latent.png"),
-        )?),
-    )?;
+    let unit = task
+        .distance_unit()
+        .map_or_else(|| "raw factor units".to_string(), str::to_string);
+    let mut figure = LineFigure::new(
+        format!("{}: evaluation goal distance", task.name),
+        "environment steps",
+        format!("true goal distance ({unit})"),
+    );
+    figure.series = vec![
+        Series::new("final step", finals),
+        Series::new("episode mean", means),
+    ];
+    figure
+        .references
+        .push(Reference::new("before acting", before_acting));
+    wsc_plots::write_line_figure(&figure, out)?;
+    let mut latent_figure = LineFigure::new(
+        format!("{}: exploration in the goal space", task.name),
+        "environment steps",
+        "final distance to the goal (normalised latent units)",
+    );
+    latent_figure.series = vec![Series::new("exploration episodes", latent)];
+    wsc_plots::write_line_figure(&latent_figure, &out.with_file_name("curve_latent.png"))?;
     Ok(())
 }

@@ -9,6 +9,7 @@
 //! located, so the drawing needs no knowledge of the camera model.
 
 use std::path::Path;
+use wsc_plots::{RgbView, Trajectory, TrajectoryFigure};
 
 use anyhow::{bail, Context};
 use serde::Serialize;
@@ -138,27 +139,6 @@ fn calibrate(env: &mut Env) -> anyhow::Result<[f64; 8]> {
     fit_homography(&points).context("calibration points are degenerate")
 }
 
-fn line(canvas: &mut [u8], width: usize, a: (f64, f64), b: (f64, f64), color: [u8; 3]) {
-    let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()) as usize).max(1);
-    for s in 0..=steps {
-        let t = s as f64 / steps as f64;
-        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-        for dx in 0..2 {
-            for dy in 0..2 {
-                let (px, py) = (x as isize + dx, y as isize + dy);
-                if px >= 0
-                    && py >= 0
-                    && (px as usize) < width
-                    && (py as usize) < canvas.len() / 3 / width
-                {
-                    let o = 3 * (py as usize * width + px as usize);
-                    canvas[o..o + 3].copy_from_slice(&color);
-                }
-            }
-        }
-    }
-}
-
 /// Runs the study for a Push task, writing `interpret.png` into `out_dir`; `None` for other families
 /// and for goal spaces without an interpretable axis per factor (RIG's VAE latents).
 pub fn study(
@@ -227,60 +207,33 @@ pub fn study(
         })
         .collect();
 
-    // The first frame, 8x larger, with every seed-0 trajectory: colour red along goal dim 0 and blue
-    // along goal dim 1, a square at the end.
-    let width = SIZE * SCALE;
-    let mut canvas = vec![0u8; width * width * 3];
-    for y in 0..width {
-        for x in 0..width {
-            let s = 3 * ((y / SCALE) * SIZE + x / SCALE);
-            let o = 3 * (y * width + x);
-            // Dimmed so the lines stand out.
-            for c in 0..3 {
-                canvas[o + c] = (u16::from(first_frame[s + c]) * 3 / 5) as u8;
-            }
-        }
-    }
-    for (g, path) in &trajectories {
-        let color = [(g[0] * 255.0) as u8, 60, (g[1] * 255.0) as u8];
-        let px: Vec<(f64, f64)> = path
-            .iter()
-            .map(|&p| {
-                let (u, v) = project(&homography, p);
-                (u * SCALE as f64, v * SCALE as f64)
-            })
-            .collect();
-        for w in px.windows(2) {
-            line(&mut canvas, width, w[0], w[1], color);
-        }
-        if let Some(&end) = px.last() {
-            for dx in -3..=3 {
-                line(
-                    &mut canvas,
-                    width,
-                    (end.0 + dx as f64, end.1 - 3.0),
-                    (end.0 + dx as f64, end.1 + 3.0),
-                    color,
-                );
-            }
-        }
-    }
-    wsc_envs::font::draw_text(
-        &mut canvas,
-        width,
-        4,
-        4,
-        &format!("{} GRID GOALS, RED = GOAL 0, BLUE = GOAL 1", grid * grid),
-        2,
-        [255, 255, 255],
-    );
-    let path = out_dir.join("interpret.png");
-    wsc_envs::preview::write_rgb_png(
-        width,
-        width,
-        &canvas,
-        std::io::BufWriter::new(std::fs::File::create(&path)?),
-    )?;
+    // The first frame, enlarged, with every seed-0 trajectory of the goal's factors projected into
+    // it: red grows along goal dimension 0 and blue along goal dimension 1.
+    let trajectories = trajectories
+        .iter()
+        .map(|(g, path)| Trajectory {
+            points: path.iter().map(|&p| project(&homography, p)).collect(),
+            colour: [(g[0] * 255.0) as u8, 60, (g[1] * 255.0) as u8],
+        })
+        .collect();
+    let names = [&specs[interest[0]].name, &specs[interest[1]].name];
+    let figure = TrajectoryFigure {
+        title: format!("{}: where the policy takes the goal factors", task.name),
+        background: RgbView::new(SIZE as u32, SIZE as u32, &first_frame),
+        zoom: SCALE as u32,
+        trajectories,
+        caption: vec![
+            format!(
+                "{} goals on a {grid} x {grid} grid of the goal space, one episode each",
+                grid * grid
+            ),
+            format!(
+                "colour: red = goal dimension 0 ({}), blue = goal dimension 1 ({})",
+                names[0], names[1]
+            ),
+        ],
+    };
+    wsc_plots::write_trajectory_figure(&figure, &out_dir.join("interpret.png"))?;
     Ok(Some(Interpretability {
         grid,
         seeds,

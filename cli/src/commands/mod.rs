@@ -1,10 +1,6 @@
 //! One module per subcommand.
 
 pub mod bench;
-pub mod bench_e2e;
-pub mod bench_replay;
-pub mod bench_sac;
-pub mod bench_weights;
 pub mod dataset;
 pub mod disentangle;
 pub mod encode;

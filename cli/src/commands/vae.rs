@@ -7,7 +7,7 @@ use anyhow::Context;
 use wsc_models::rank_pairing::images_to_tensor;
 use wsc_models::vae::{self, VaeConfig};
 
-use crate::plot::{line_chart, Series};
+use wsc_plots::{ImageGrid, LineFigure, RgbView, Series, Tile};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -89,40 +89,38 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .into_iter()
         .map(|v| v.round().clamp(0.0, 255.0) as u8)
         .collect();
-    let mut grid = originals.to_vec();
-    grid.extend(recon);
+    let tiles = originals
+        .chunks_exact(48 * 48 * 3)
+        .chain(recon.chunks_exact(48 * 48 * 3))
+        .map(|pixels| Tile::new(RgbView::new(48, 48, pixels)))
+        .collect();
+    let mut grid = ImageGrid::new(tiles, shown, 2);
+    grid.title = Some("beta-VAE reconstructions of training images".into());
+    grid.row_labels = vec!["original".into(), "reconstruction".into()];
     let png = args.out.join("recon.png");
-    let file =
-        std::fs::File::create(&png).with_context(|| format!("creating {}", png.display()))?;
-    wsc_envs::preview::preview_png(&grid, &[], &[], shown, 2, std::io::BufWriter::new(file))
+    wsc_plots::write_image_grid(&grid, &png)
         .with_context(|| format!("writing {}", png.display()))?;
 
-    let curve = |name: &str, f: fn(&vae::EpochRecord) -> f64| Series {
-        name: name.into(),
-        points: records
+    let curve = |name: &str, f: fn(&vae::EpochRecord) -> f64| {
+        let points = records
             .iter()
             .map(|r| (r.epoch as f64, f(r)))
             .filter(|p| p.1.is_finite())
-            .collect(),
+            .collect();
+        Series::new(name, points)
     };
-    let top = records
-        .iter()
-        .map(|r| r.train_loss.max(r.test_loss))
-        .filter(|v| v.is_finite())
-        .fold(0.0, f64::max);
+    let mut figure = LineFigure::new(
+        format!("beta-VAE training (beta {beta})"),
+        "epoch",
+        "loss per image (reconstruction + beta x KL)",
+    );
+    figure.series = vec![
+        curve("train", |r| r.train_loss),
+        curve("test", |r| r.test_loss),
+    ];
     let chart = args.out.join("loss.png");
-    let file =
-        std::fs::File::create(&chart).with_context(|| format!("creating {}", chart.display()))?;
-    line_chart(
-        "beta-vae loss vs epoch",
-        &[
-            curve("train", |r| r.train_loss),
-            curve("test", |r| r.test_loss),
-        ],
-        (0.0, top * 1.05),
-        std::io::BufWriter::new(file),
-    )
-    .with_context(|| format!("writing {}", chart.display()))?;
+    wsc_plots::write_line_figure(&figure, &chart)
+        .with_context(|| format!("writing {}", chart.display()))?;
     let last = records.last().context("no epoch ran")?;
     println!(
         "trained {} epochs into {}: train loss {:.4} (reconstruction {:.1}, KL {:.2}), test loss {:.4}",

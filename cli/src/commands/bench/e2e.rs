@@ -123,7 +123,7 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     let _ = std::fs::remove_dir_all(&root);
     let logs = root.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-    let (port, endpoint) = super::bench::loopback_endpoint()?;
+    let (port, endpoint) = super::loopback::loopback_endpoint()?;
     let run = format!("bench-e2e-{actors}");
     let s = |p: &Path| p.display().to_string();
     let p1 = &args.phase1;
@@ -149,7 +149,7 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
         &["router".into(), "--listen".into(), endpoint.clone()],
         &logs,
     )?;
-    super::bench::wait_for_router(port)?;
+    super::loopback::wait_for_router(port)?;
     let session = NetworkArgs::client_of(&endpoint).open(Mode::Client)?;
     let watcher = StatsWatcher::subscribe(&session, Some(&Topics::new(&run)?))?;
 

@@ -12,7 +12,7 @@ use wsc_proto::WireMessage;
 use wsc_replay::config::{LimiterConfig, ReplayConfig};
 use wsc_replay::replay::{Insert, Replay};
 
-use super::bench::median;
+use super::baseline::median;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

@@ -14,9 +14,9 @@ use wsc_models::sac::{Sac, SacConfig};
 use wsc_proto::messages::{SampleReply, TransitionBatch};
 use wsc_proto::WireMessage;
 
-use super::bench::median;
+use super::baseline::median;
 
-const SCRIPT: &str = include_str!("../../../bench/sac_update.py");
+const SCRIPT: &str = include_str!("../../../../bench/sac_update.py");
 const WARMUP: usize = 5;
 
 #[derive(Debug, clap::Args)]
@@ -106,7 +106,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.batch == 0 || args.updates == 0 || args.rounds == 0 {
         bail!("--batch, --updates and --rounds must be at least 1");
     }
-    let threads = super::set_torch_threads(args.threads);
+    let threads = crate::commands::set_torch_threads(args.threads);
     let bytes = reply(args.batch as usize);
     println!(
         "SAC update, batch {}, inputs 256 + 2, (400, 300), {threads} threads, {} timed updates",
@@ -134,7 +134,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             times.push(time_wsc(&bytes, p, args.updates)?);
         }
         if !args.no_baseline {
-            torch.push(super::bench::torch_baseline(
+            torch.push(super::baseline::torch_baseline(
                 args.python.clone(),
                 "sac_update.py",
                 SCRIPT,

@@ -48,7 +48,7 @@ impl Drop for RouterChild {
 }
 
 fn start_router() -> anyhow::Result<(RouterChild, String)> {
-    let (port, endpoint) = super::bench::loopback_endpoint()?;
+    let (port, endpoint) = super::loopback::loopback_endpoint()?;
     let exe = std::env::current_exe().context("locating the wsc binary")?;
     let child = Command::new(exe)
         .args(["router", "--listen", &endpoint])
@@ -57,7 +57,7 @@ fn start_router() -> anyhow::Result<(RouterChild, String)> {
         .spawn()
         .context("starting `wsc router`")?;
     let router = RouterChild(child);
-    super::bench::wait_for_router(port)?;
+    super::loopback::wait_for_router(port)?;
     Ok((router, endpoint))
 }
 
