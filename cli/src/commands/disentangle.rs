@@ -296,7 +296,7 @@ fn write_correlation_chart(
     records: &[EvalRecord],
 ) -> anyhow::Result<()> {
     let mut figure = LineFigure::new(
-        "disentanglement: latent k against factor k (evaluation images)",
+        "latent k against factor k (evaluation images)",
         "training iteration",
         "Pearson correlation",
     );
