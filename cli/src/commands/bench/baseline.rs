@@ -6,6 +6,17 @@ use std::process::Command;
 
 use anyhow::{bail, Context};
 
+/// The flags every benchmark with a Python baseline takes.
+#[derive(Debug, clap::Args)]
+pub struct BaselineArgs {
+    /// Python interpreter for the baseline [default: $WSC_PYTHON, else the venv deploy/setup made].
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+    /// Skip the baseline (the table then has wsc's figures alone).
+    #[arg(long = "no-baseline")]
+    pub skip: bool,
+}
+
 /// Runs a PyTorch baseline script (embedded in the binary) and returns its `ms_per_iter`.
 pub fn torch_baseline(
     python: Option<PathBuf>,

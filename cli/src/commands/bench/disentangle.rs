@@ -1,13 +1,12 @@
 //! `wsc bench disentangle`: milliseconds per rank-pairing iteration against the same step in PyTorch.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::bail;
 use rand::{Rng, SeedableRng};
 
-use super::baseline::{median, torch_baseline};
+use super::baseline::{median, torch_baseline, BaselineArgs};
 
 #[derive(Debug, clap::Args)]
 pub struct DisentangleArgs {
@@ -20,12 +19,8 @@ pub struct DisentangleArgs {
     /// Torch intra-op threads for both implementations [default: all cores].
     #[arg(long)]
     threads: Option<i32>,
-    /// Python interpreter with torch [default: $WSC_PYTHON, else the venv deploy/setup made].
-    #[arg(long)]
-    python: Option<PathBuf>,
-    /// Skip the PyTorch baseline.
-    #[arg(long)]
-    no_baseline: bool,
+    #[command(flatten)]
+    baseline: BaselineArgs,
     /// Also time wsc with bf16 convolutions and products.
     #[arg(long)]
     bf16: bool,
@@ -96,9 +91,9 @@ pub fn run(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
         for (times, &precision) in wsc_ms.iter_mut().zip(&precisions) {
             times.push(time(precision));
         }
-        if !args.no_baseline {
+        if !args.baseline.skip {
             torch_ms.push(torch_baseline(
-                args.python.clone(),
+                args.baseline.python.clone(),
                 "disentangle_step.py",
                 DISENTANGLE_SCRIPT,
                 &script_args,

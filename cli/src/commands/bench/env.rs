@@ -1,6 +1,6 @@
 //! `wsc bench env`: env steps per second against the same MJCF in the official Python `mujoco`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -8,7 +8,7 @@ use anyhow::{bail, Context};
 use rand::{Rng, SeedableRng};
 use wsc_envs::{scene, Env, Family, Task};
 
-use super::baseline::{median, python_interpreter, run_baseline, tempfile_dir};
+use super::baseline::{median, python_interpreter, run_baseline, tempfile_dir, BaselineArgs};
 
 #[derive(Debug, clap::Args)]
 pub struct EnvArgs {
@@ -18,12 +18,8 @@ pub struct EnvArgs {
     /// Timed control steps per task and implementation (after 20 warm-up steps).
     #[arg(long, default_value_t = 2000)]
     steps: usize,
-    /// Python interpreter with the `mujoco` package [default: $WSC_PYTHON, else the venv deploy/setup made].
-    #[arg(long)]
-    python: Option<PathBuf>,
-    /// Skip the Python baseline (prints the Rust figure only).
-    #[arg(long)]
-    no_baseline: bool,
+    #[command(flatten)]
+    baseline: BaselineArgs,
     /// Alternate Rust and Python runs this many times and report the medians (the machine is noisy).
     #[arg(long, default_value_t = 3)]
     rounds: usize,
@@ -42,10 +38,10 @@ pub fn run(args: EnvArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .map(|n| Task::by_name(n))
         .collect::<Result<Vec<_>, _>>()?;
-    let python = if args.no_baseline {
+    let python = if args.baseline.skip {
         None
     } else {
-        Some(python_interpreter(args.python.clone())?)
+        Some(python_interpreter(args.baseline.python.clone())?)
     };
     let scratch = tempfile_dir()?;
     let script = scratch.join("env_step.py");

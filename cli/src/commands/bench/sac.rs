@@ -2,7 +2,6 @@
 //! bytes and building the tensors), against the same networks, batch and optimisers in PyTorch
 //! (`bench/sac_update.py`, which builds its batch from numpy arrays each update), in one invocation.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -14,7 +13,7 @@ use wsc_models::sac::{Sac, SacConfig};
 use wsc_proto::messages::{SampleReply, TransitionBatch};
 use wsc_proto::WireMessage;
 
-use super::baseline::median;
+use super::baseline::{median, torch_baseline, BaselineArgs};
 
 const SCRIPT: &str = include_str!("../../../../bench/sac_update.py");
 const WARMUP: usize = 5;
@@ -30,12 +29,8 @@ pub struct Args {
     /// Timed updates per implementation (after 5 warm-up updates).
     #[arg(long, default_value_t = 50)]
     updates: usize,
-    /// Python interpreter with torch [default: $WSC_PYTHON, else the venv deploy/setup made].
-    #[arg(long)]
-    python: Option<PathBuf>,
-    /// Skip the PyTorch baseline.
-    #[arg(long)]
-    no_baseline: bool,
+    #[command(flatten)]
+    baseline: BaselineArgs,
     /// Also time wsc with `precision = "bf16"` (bfloat16 hidden-layer products).
     #[arg(long)]
     bf16: bool,
@@ -133,9 +128,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         for (times, &p) in wsc.iter_mut().zip(&precisions) {
             times.push(time_wsc(&bytes, p, args.updates)?);
         }
-        if !args.no_baseline {
-            torch.push(super::baseline::torch_baseline(
-                args.python.clone(),
+        if !args.baseline.skip {
+            torch.push(torch_baseline(
+                args.baseline.python.clone(),
                 "sac_update.py",
                 SCRIPT,
                 &script_args,

@@ -1,12 +1,11 @@
 //! `wsc bench vae`: milliseconds per beta-VAE training step against the same network in PyTorch.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::bail;
 
-use super::baseline::torch_baseline;
+use super::baseline::{torch_baseline, BaselineArgs};
 
 #[derive(Debug, clap::Args)]
 pub struct VaeArgs {
@@ -16,12 +15,8 @@ pub struct VaeArgs {
     /// Torch intra-op threads for both implementations [default: all cores].
     #[arg(long)]
     threads: Option<i32>,
-    /// Python interpreter with torch [default: $WSC_PYTHON, else the venv deploy/setup made].
-    #[arg(long)]
-    python: Option<PathBuf>,
-    /// Skip the PyTorch baseline.
-    #[arg(long)]
-    no_baseline: bool,
+    #[command(flatten)]
+    baseline: BaselineArgs,
 }
 
 const VAE_SCRIPT: &str = include_str!("../../../../bench/vae_step.py");
@@ -52,14 +47,19 @@ pub fn run(args: VaeArgs) -> anyhow::Result<ExitCode> {
     );
     println!("{:<28} {:>10}", "implementation", "ms/step");
     println!("{:<28} {:>10.2}", "wsc (tch, fp32)", rust_ms);
-    if !args.no_baseline {
+    if !args.baseline.skip {
         let script_args = [
             "--iters".to_string(),
             args.iters.to_string(),
             "--threads".into(),
             threads.to_string(),
         ];
-        let python_ms = torch_baseline(args.python, "vae_step.py", VAE_SCRIPT, &script_args)?;
+        let python_ms = torch_baseline(
+            args.baseline.python,
+            "vae_step.py",
+            VAE_SCRIPT,
+            &script_args,
+        )?;
         println!("{:<28} {:>10.2}", "PyTorch from Python, fp32", python_ms);
         println!("speed-up (PyTorch / wsc): {:.2}x", python_ms / rust_ms);
     }
