@@ -34,10 +34,12 @@ pub fn load<T: DeserializeOwned + Default>(path: Option<&Path>) -> Result<T, Con
     })
 }
 
-/// The sections a run configuration file may have: one per process kind, plus `[sac]`, which the
-/// learner and the actors must agree on (the policy's shape), and the top-level key `method`, which
-/// all of them must agree on (see [`crate::method`]).
-pub const SECTIONS: [&str; 6] = ["sac", "replay", "learner", "actor", "eval", "method"];
+/// The sections a run configuration file may have: one per process kind that reads one, plus `[sac]`,
+/// which the learner and the actors must agree on (the policy's shape).
+pub const SECTIONS: [&str; 4] = ["sac", "replay", "learner", "actor"];
+
+/// The top-level keys: `method`, which every process must agree on (see [`crate::method`]).
+pub const TOP_LEVEL_KEYS: [&str; 1] = ["method"];
 
 /// Reads section `[section]` of the run configuration file at `path` into `T` (defaults for whatever
 /// the file leaves out, `T::default()` without a file). A section name outside [`SECTIONS`] is an
@@ -58,10 +60,11 @@ pub fn load_section<T: DeserializeOwned + Default>(
         source,
     })?;
     let mut table: toml::Table = toml::from_str(&text).map_err(|e| parse(e.to_string()))?;
-    if let Some(unknown) = table.keys().find(|k| !SECTIONS.contains(&k.as_str())) {
+    let known = |k: &str| SECTIONS.contains(&k) || TOP_LEVEL_KEYS.contains(&k);
+    if let Some(unknown) = table.keys().find(|k| !known(k)) {
         return Err(parse(format!(
             "unknown section [{unknown}]; a run configuration has the key `method` and the sections {}",
-            SECTIONS[..5].iter().map(|s| format!("[{s}]")).collect::<Vec<_>>().join(", ")
+            SECTIONS.map(|s| format!("[{s}]")).join(", ")
         )));
     }
     match table.remove(section) {
@@ -122,6 +125,11 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("unknown section [lerner]"), "{err}");
+        std::fs::write(&p, "[eval]\ngoals = 3\n").unwrap();
+        let err = load_section::<Example>(Some(&p), "learner")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("unknown section [eval]"), "{err}");
         std::fs::write(&p, "[learner]\nbatch = \"three\"\n").unwrap();
         let err = load_section::<Example>(Some(&p), "learner")
             .unwrap_err()
