@@ -2,6 +2,7 @@
 //! one actor process ([`ActorOptions`]), which `wsc-actor` builds from its flags.
 
 use std::path::PathBuf;
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 use wsc_models::sac::SacConfig;
@@ -44,11 +45,14 @@ pub struct ActorConfig {
     pub eval_every: u64,
     /// Base seed; each episode's seed derives from it, the actor id, its epoch and the episode index.
     pub seed: u64,
-    pub stats_every_s: f64,
+    #[serde(with = "wsc_node::seconds")]
+    pub stats_every_s: Duration,
     /// How long to wait for an admission or weights answer before asking again.
-    pub answer_timeout_s: f64,
+    #[serde(with = "wsc_node::seconds")]
+    pub answer_timeout_s: Duration,
     /// How often a wait repeats its log line.
-    pub wait_log_every_s: f64,
+    #[serde(with = "wsc_node::seconds")]
+    pub wait_log_every_s: Duration,
     /// Torch threads for inference (actors usually share the machine with others).
     pub torch_threads: i32,
 }
@@ -59,9 +63,9 @@ impl Default for ActorConfig {
             image_goal_fraction: 0.0,
             eval_every: 5,
             seed: 0,
-            stats_every_s: 2.0,
-            answer_timeout_s: 5.0,
-            wait_log_every_s: 10.0,
+            stats_every_s: Duration::from_secs(2),
+            answer_timeout_s: Duration::from_secs(5),
+            wait_log_every_s: Duration::from_secs(10),
             torch_threads: 1,
         }
     }

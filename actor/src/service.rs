@@ -213,10 +213,10 @@ fn serve_on(
         topics,
         Role::Actor,
         &options.id,
-        Duration::from_secs_f64(config.stats_every_s),
+        config.stats_every_s,
     )?;
-    let timeout = Duration::from_secs_f64(config.answer_timeout_s);
-    let log_every = Duration::from_secs_f64(config.wait_log_every_s);
+    let timeout = config.answer_timeout_s;
+    let log_every = config.wait_log_every_s;
     let mut weights_wait =
         WaitLog::new(format!("policy weights on {}", topics.weights()), log_every);
     let mut admission_wait = WaitLog::new(format!("admission on {}", topics.admit()), log_every);

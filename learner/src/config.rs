@@ -2,6 +2,7 @@
 //! options of one learner process ([`LearnerOptions`]), which `wsc-learner` builds from its flags.
 
 use std::path::PathBuf;
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 use wsc_models::sac::SacConfig;
@@ -41,12 +42,17 @@ pub struct LearnerConfig {
     /// Batches fetched ahead of the update that needs them.
     pub prefetch: usize,
     /// Seconds before a sample request without an answer is retried.
-    pub request_timeout_s: f64,
-    pub checkpoint_every_s: f64,
+    #[serde(with = "wsc_node::seconds")]
+    pub request_timeout_s: Duration,
+    #[serde(with = "wsc_node::seconds")]
+    pub checkpoint_every_s: Duration,
     /// Seconds between `metrics.jsonl` lines.
-    pub log_every_s: f64,
-    pub stats_every_s: f64,
-    pub wait_log_every_s: f64,
+    #[serde(with = "wsc_node::seconds")]
+    pub log_every_s: Duration,
+    #[serde(with = "wsc_node::seconds")]
+    pub stats_every_s: Duration,
+    #[serde(with = "wsc_node::seconds")]
+    pub wait_log_every_s: Duration,
     /// Torch's intra-op threads for the updates; 0 keeps libtorch's default (all cores).
     pub torch_threads: i32,
     /// Seed of the network initialisation and of the updates' noise.
@@ -59,11 +65,11 @@ impl Default for LearnerConfig {
             batch_size: 1024,
             publish_every: 100,
             prefetch: 2,
-            request_timeout_s: 10.0,
-            checkpoint_every_s: 120.0,
-            log_every_s: 10.0,
-            stats_every_s: 2.0,
-            wait_log_every_s: 10.0,
+            request_timeout_s: Duration::from_secs(10),
+            checkpoint_every_s: Duration::from_secs(120),
+            log_every_s: Duration::from_secs(10),
+            stats_every_s: Duration::from_secs(2),
+            wait_log_every_s: Duration::from_secs(10),
             torch_threads: 0,
             seed: 0,
         }

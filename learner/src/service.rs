@@ -125,7 +125,7 @@ fn serve_on(
         topics,
         Role::Learner,
         &options.id,
-        Duration::from_secs_f64(config.stats_every_s),
+        config.stats_every_s,
     )?;
 
     let publish = |sac: &Sac, state: &mut State| -> anyhow::Result<()> {
@@ -154,8 +154,8 @@ fn serve_on(
             learner_version: 0,
         },
         config.prefetch,
-        Duration::from_secs_f64(config.request_timeout_s),
-        Duration::from_secs_f64(config.wait_log_every_s),
+        config.request_timeout_s,
+        config.wait_log_every_s,
         shutdown.clone(),
     );
     prefetcher
@@ -169,12 +169,9 @@ fn serve_on(
     let mut last_checkpoint = Instant::now();
     let mut rate_mark = (Instant::now(), sac.updates());
     let mut last_stats: Option<wsc_models::sac::UpdateStats> = None;
-    let mut idle = WaitLog::new(
-        "the first batch",
-        Duration::from_secs_f64(config.wait_log_every_s),
-    );
-    let log_every = Duration::from_secs_f64(config.log_every_s);
-    let checkpoint_every = Duration::from_secs_f64(config.checkpoint_every_s);
+    let mut idle = WaitLog::new("the first batch", config.wait_log_every_s);
+    let log_every = config.log_every_s;
+    let checkpoint_every = config.checkpoint_every_s;
     let mut stop_reason = "shutdown requested";
 
     let outcome: anyhow::Result<()> = loop {

@@ -6,6 +6,7 @@
 //! * [`declare`]: zenoh declarations whose errors name what was declared and on which key.
 //! * [`method`]: the run's method (WSC or RIG) and its goal prior.
 //! * [`query`]: one query, one decoded answer, with a timeout.
+//! * [`seconds`]: durations in run files, written as seconds and held as `Duration`.
 //! * [`shutdown`]: SIGTERM/SIGINT as a flag that every loop polls, and sleeps that wake up for it.
 //! * [`stats`]: the typed stats every process publishes, its liveliness token, and the watcher that
 //!   reads them.
@@ -16,6 +17,7 @@ pub mod declare;
 pub mod method;
 pub mod network;
 pub mod query;
+pub mod seconds;
 pub mod shutdown;
 pub mod stats;
 pub mod waiting;

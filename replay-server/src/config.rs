@@ -3,6 +3,7 @@
 //! short default run.
 
 use std::path::PathBuf;
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 use wsc_node::method::Method;
@@ -35,9 +36,11 @@ pub struct ReplayConfig {
     /// version are dropped on arrival (and counted).
     pub max_policy_lag: u64,
     /// Seconds between periodic checkpoints (a checkpoint is also written on SIGTERM).
-    pub checkpoint_every_s: f64,
+    #[serde(with = "wsc_node::seconds")]
+    pub checkpoint_every_s: Duration,
     /// Seconds between stats records.
-    pub stats_every_s: f64,
+    #[serde(with = "wsc_node::seconds")]
+    pub stats_every_s: Duration,
     /// Seed of the sampler.
     pub seed: u64,
 }
@@ -49,8 +52,8 @@ impl Default for ReplayConfig {
             relabel: RelabelConfig::default(),
             limiter: LimiterConfig::default(),
             max_policy_lag: 1_000_000,
-            checkpoint_every_s: 300.0,
-            stats_every_s: 2.0,
+            checkpoint_every_s: Duration::from_secs(300),
+            stats_every_s: Duration::from_secs(2),
             seed: 0,
         }
     }

@@ -103,7 +103,7 @@ fn serve_on(
         topics,
         Role::Replay,
         &options.id,
-        Duration::from_secs_f64(options.replay.stats_every_s),
+        options.replay.stats_every_s,
     )?;
     tracing::info!(
         "serving {} (episodes), {} and {}",
@@ -182,7 +182,10 @@ fn serve_on(
             }
         });
 
-        let every = Duration::from_secs_f64(options.replay.checkpoint_every_s.max(1.0));
+        let every = options
+            .replay
+            .checkpoint_every_s
+            .max(Duration::from_secs(1));
         let mut last_checkpoint = Instant::now();
         let mut previous: Option<(Instant, Counters)> = None;
         while !shutdown.requested() {
