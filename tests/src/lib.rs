@@ -4,7 +4,8 @@
 //! the test executable (`target/<profile>/`). `deploy/test` builds every binary before testing.
 //!
 //! * [`Process`]: a spawned binary with its log file, SIGTERM/SIGKILL and bounded waits.
-//! * [`StatsWatch`]: a real zenoh client that collects every process's stats records.
+//! * [`StatsWatch`]: a real zenoh client that reads every process's typed stats, with typed waits.
+//! * [`tensorboard_scalars`]: what TensorBoard's own reader finds in a run folder.
 //! * [`free_port`] and [`wait_until`]: loopback ports and polling with a deadline and a reason.
 
 use std::fs;
