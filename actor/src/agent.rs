@@ -8,9 +8,10 @@
 use std::path::Path;
 
 use tch::{nn, Device, Kind, Tensor};
+use wsc_config::sac::SacConfig;
 use wsc_envs::Task;
 use wsc_models::rank_pairing::{self, images_to_tensor, Encoder};
-use wsc_models::sac::{Policy, SacConfig};
+use wsc_models::sac::{self, Policy};
 use wsc_models::vae::{self, Vae};
 use wsc_models::weights;
 use wsc_node::method::Method;
@@ -33,7 +34,7 @@ pub enum AgentError {
     #[error("{0}")]
     Mismatch(String),
     #[error(transparent)]
-    Method(#[from] wsc_node::method::UnsupportedMethod),
+    Method(#[from] wsc_config::method::UnsupportedMethod),
     #[error("policy weights: {0}")]
     Weights(#[from] weights::WeightsError),
     #[error(transparent)]
@@ -114,7 +115,7 @@ impl Agent {
         vae_dir: &Path,
         sac: &SacConfig,
     ) -> Result<Self, AgentError> {
-        wsc_node::method::check(method)?;
+        wsc_config::method::check(method)?;
         let goals = if method.goals_in_vae_space() {
             GoalEncoder::VaeMean
         } else {
@@ -137,7 +138,7 @@ impl Agent {
             (latent_dim + goal_dim) as i64,
             task.action_dim() as i64,
             sac,
-            sac.resolve_precision()?,
+            sac::resolve_precision(sac)?,
         );
         Ok(Self {
             method,

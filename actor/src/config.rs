@@ -1,11 +1,10 @@
-//! The actor's configuration: the `[actor]` section of the run configuration file, and the options of
-//! one actor process ([`ActorOptions`]), which `wsc-actor` builds from its flags.
+//! The options of one actor process ([`ActorOptions`]), which `wsc-actor` builds from its flags and
+//! the run file's `method`, `[actor]` and `[sac]`.
 
 use std::path::PathBuf;
-use std::time::Duration;
 
-use serde::{Deserialize, Serialize};
-use wsc_models::sac::SacConfig;
+use wsc_config::actor::ActorConfig;
+use wsc_config::sac::SacConfig;
 use wsc_node::method::Method;
 use wsc_node::network::NetworkArgs;
 
@@ -32,41 +31,4 @@ pub struct ActorOptions {
     pub actor: ActorConfig,
     pub sac: SacConfig,
     pub network: NetworkArgs,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ActorConfig {
-    /// Fraction of exploration episodes whose goal is an encoded goal image instead of a draw from
-    /// Uniform(z_min, z_max) on I (the paper uses the uniform draw only: 0).
-    pub image_goal_fraction: f64,
-    /// Every this many exploration episodes, one deterministic evaluation episode on a held-out goal
-    /// image (true goal distance in raw units; not stored in the replay). 0 turns them off.
-    pub eval_every: u64,
-    /// Base seed; each episode's seed derives from it, the actor id, its epoch and the episode index.
-    pub seed: u64,
-    #[serde(with = "wsc_node::seconds")]
-    pub stats_every_s: Duration,
-    /// How long to wait for an admission or weights answer before asking again.
-    #[serde(with = "wsc_node::seconds")]
-    pub answer_timeout_s: Duration,
-    /// How often a wait repeats its log line.
-    #[serde(with = "wsc_node::seconds")]
-    pub wait_log_every_s: Duration,
-    /// Torch threads for inference (actors usually share the machine with others).
-    pub torch_threads: i32,
-}
-
-impl Default for ActorConfig {
-    fn default() -> Self {
-        Self {
-            image_goal_fraction: 0.0,
-            eval_every: 5,
-            seed: 0,
-            stats_every_s: Duration::from_secs(2),
-            answer_timeout_s: Duration::from_secs(5),
-            wait_log_every_s: Duration::from_secs(10),
-            torch_threads: 1,
-        }
-    }
 }

@@ -6,9 +6,9 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Parser;
-use wsc_actor::config::{ActorConfig, ActorOptions};
+use wsc_actor::config::ActorOptions;
 use wsc_actor::service::serve;
-use wsc_models::sac::SacConfig;
+use wsc_config::RunConfig;
 use wsc_node::network::NetworkArgs;
 use wsc_node::shutdown::Shutdown;
 
@@ -34,7 +34,7 @@ struct Args {
     /// Goal images with their factors (a dataset's eval.npz) for evaluation episodes.
     #[arg(long, value_name = "FILE.npz")]
     goals: PathBuf,
-    /// Run configuration (TOML); this actor reads `method`, [actor] and [sac].
+    /// Run configuration (TOML), checked whole at start; this actor uses `method`, [actor] and [sac].
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Where the actor keeps its epoch counter (`<id>.epoch`), so a restart gets a new epoch.
@@ -43,7 +43,7 @@ struct Args {
     /// Stop after this many exploration episodes (default: run until SIGTERM).
     #[arg(long)]
     max_episodes: Option<u64>,
-    /// Print the effective `method`, [actor] and [sac] configuration as TOML and exit.
+    /// Print the effective run configuration (every section, defaults filled in) as TOML and exit.
     #[arg(long)]
     print_config: bool,
     #[command(flatten)]
@@ -59,13 +59,9 @@ fn main() -> ExitCode {
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
-    let actor: ActorConfig = wsc_node::config_file::load_section(args.config.as_deref(), "actor")?;
-    let sac: SacConfig = wsc_node::config_file::load_section(args.config.as_deref(), "sac")?;
-    let method = wsc_node::method::load(args.config.as_deref())?;
+    let run = RunConfig::load(args.config.as_deref())?;
     if args.print_config {
-        println!("method = \"{method}\"\n");
-        println!("[actor]\n{}", wsc_node::config_file::to_toml(&actor));
-        println!("[sac]\n{}", wsc_node::config_file::to_toml(&sac));
+        print!("{}", run.to_toml());
         return Ok(());
     }
     let options = ActorOptions {
@@ -77,9 +73,9 @@ fn run(args: Args) -> anyhow::Result<()> {
         goals: args.goals,
         state_dir: args.state_dir,
         max_episodes: args.max_episodes,
-        method,
-        actor,
-        sac,
+        method: run.method,
+        actor: run.actor,
+        sac: run.sac,
         network: args.network,
     };
     let shutdown = Shutdown::install().context("installing signal handlers")?;

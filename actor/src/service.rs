@@ -27,7 +27,9 @@ use zenoh::qos::CongestionControl;
 use zenoh::{Session, Wait};
 
 use crate::agent::Agent;
-use crate::config::{ActorConfig, ActorOptions};
+use wsc_config::actor::ActorConfig;
+
+use crate::config::ActorOptions;
 use crate::rollout::{episode_seed, run_episode, Goal, Rollout};
 
 /// Runs the actor until `shutdown` is requested or `max_episodes` exploration episodes are done.

@@ -7,8 +7,9 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use wsc_config::sac::SacConfig;
 use wsc_models::compute::Precision;
-use wsc_models::sac::{Sac, SacConfig};
+use wsc_models::sac::Sac;
 use wsc_node::method::Method;
 
 pub const DIR: &str = "checkpoint";

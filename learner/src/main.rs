@@ -6,9 +6,9 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Parser;
-use wsc_learner::config::{LearnerConfig, LearnerOptions};
+use wsc_config::RunConfig;
+use wsc_learner::config::LearnerOptions;
 use wsc_learner::service::serve;
-use wsc_models::sac::SacConfig;
 use wsc_node::network::NetworkArgs;
 use wsc_node::shutdown::Shutdown;
 
@@ -27,7 +27,8 @@ struct Args {
     /// Output directory: `checkpoint/` and `metrics.jsonl`. Resumes from the checkpoint there.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Run configuration (TOML); the learner reads `method`, [learner] and [sac].
+    /// Run configuration (TOML), checked whole at start; the learner uses `method`, [learner] and
+    /// [sac].
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Stop (checkpointing first) once the replay has received this many env steps.
@@ -38,7 +39,7 @@ struct Args {
     max_updates: Option<u64>,
     #[arg(long, default_value = "learner")]
     id: String,
-    /// Print the effective [learner] and [sac] configuration as TOML and exit.
+    /// Print the effective run configuration (every section, defaults filled in) as TOML and exit.
     #[arg(long)]
     print_config: bool,
     #[command(flatten)]
@@ -52,14 +53,9 @@ fn main() -> ExitCode {
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
-    let learner: LearnerConfig =
-        wsc_node::config_file::load_section(args.config.as_deref(), "learner")?;
-    let sac: SacConfig = wsc_node::config_file::load_section(args.config.as_deref(), "sac")?;
-    let method = wsc_node::method::load(args.config.as_deref())?;
+    let run = RunConfig::load(args.config.as_deref())?;
     if args.print_config {
-        println!("method = \"{method}\"\n");
-        println!("[learner]\n{}", wsc_node::config_file::to_toml(&learner));
-        println!("[sac]\n{}", wsc_node::config_file::to_toml(&sac));
+        print!("{}", run.to_toml());
         return Ok(());
     }
     let options = LearnerOptions {
@@ -67,9 +63,9 @@ fn run(args: Args) -> anyhow::Result<()> {
         task: args.task,
         vae: args.vae,
         out: args.out,
-        method,
-        learner,
-        sac,
+        method: run.method,
+        learner: run.learner,
+        sac: run.sac,
         budget: args.budget,
         max_updates: args.max_updates,
         id: args.id,

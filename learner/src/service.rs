@@ -23,7 +23,9 @@ use zenoh::qos::CongestionControl;
 use zenoh::{Session, Wait};
 
 use crate::checkpoint::{self, State};
-use crate::config::{LearnerConfig, LearnerOptions};
+use wsc_config::learner::LearnerConfig;
+
+use crate::config::LearnerOptions;
 use crate::prefetch::{Fetched, Prefetcher};
 use crate::progress::{self, Progress};
 

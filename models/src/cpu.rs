@@ -9,14 +9,13 @@
 //! `ONEDNN_MAX_CPU_ISA` included.
 
 use std::ffi::c_char;
-use std::fmt;
 use std::io::Write;
-use std::str::FromStr;
 use std::sync::OnceLock;
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use crate::compute::Precision;
+use wsc_config::precision::PrecisionChoice;
 
 extern "C" {
     fn wsc_bf16_support(
@@ -108,49 +107,11 @@ pub enum Bf16Work {
     Convolutions,
 }
 
-/// The arithmetic a user asks for: a run file's `precision` and `--precision`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum PrecisionChoice {
-    /// bf16 where the CPU has native bf16, fp32 elsewhere.
-    #[default]
-    Auto,
-    #[serde(alias = "F32")]
-    F32,
-    #[serde(alias = "Bf16")]
-    Bf16,
-}
-
-impl fmt::Display for PrecisionChoice {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            PrecisionChoice::Auto => "auto",
-            PrecisionChoice::F32 => "f32",
-            PrecisionChoice::Bf16 => "bf16",
-        })
-    }
-}
-
 impl From<Precision> for PrecisionChoice {
     fn from(precision: Precision) -> Self {
         match precision {
             Precision::F32 => PrecisionChoice::F32,
             Precision::Bf16 => PrecisionChoice::Bf16,
-        }
-    }
-}
-
-impl FromStr for PrecisionChoice {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s.to_ascii_lowercase().as_str() {
-            "auto" => Ok(PrecisionChoice::Auto),
-            "f32" | "fp32" => Ok(PrecisionChoice::F32),
-            "bf16" => Ok(PrecisionChoice::Bf16),
-            _ => Err(format!(
-                "unknown precision {s:?}: expected auto, f32 or bf16"
-            )),
         }
     }
 }
@@ -164,54 +125,55 @@ pub enum PrecisionError {
     Bf16Unavailable { setting: &'static str, cpu: String },
 }
 
-impl PrecisionChoice {
+/// Resolves a [`PrecisionChoice`] for this CPU.
+pub trait ResolvePrecision {
     /// The arithmetic to run `work` in on this CPU, logged with the reason. `setting` names what the
     /// user set (a flag or a run-file key), for the messages.
     ///
     /// An explicit bf16 without native support warns that it is emulated and slow; bf16 convolutions
     /// where oneDNN has no bf16 kernels are refused, since libtorch would abort mid-run.
-    pub fn resolve(
-        self,
-        work: Bf16Work,
-        setting: &'static str,
-    ) -> Result<Precision, PrecisionError> {
-        self.resolve_on(Bf16Support::of_this_cpu(), work, setting)
-    }
+    fn resolve(self, work: Bf16Work, setting: &'static str) -> Result<Precision, PrecisionError>;
+}
 
-    fn resolve_on(
-        self,
-        support: Bf16Support,
-        work: Bf16Work,
-        setting: &'static str,
-    ) -> Result<Precision, PrecisionError> {
-        let cpu = model_name();
-        let precision = match (self, support) {
-            (PrecisionChoice::F32, _) => Precision::F32,
-            (PrecisionChoice::Auto, Bf16Support::Native) => Precision::Bf16,
-            (PrecisionChoice::Auto, _) => Precision::F32,
-            (PrecisionChoice::Bf16, Bf16Support::Missing) if work == Bf16Work::Convolutions => {
-                return Err(PrecisionError::Bf16Unavailable { setting, cpu });
-            }
-            (PrecisionChoice::Bf16, Bf16Support::Native) => Precision::Bf16,
-            (PrecisionChoice::Bf16, _) => {
-                tracing::warn!(
-                    %cpu,
-                    "{setting}: this CPU has {}, so bf16 is emulated and slower than fp32; \
-                     auto or f32 would be faster",
-                    support.describe()
-                );
-                Precision::Bf16
-            }
-        };
-        tracing::info!(
-            requested = %self,
-            chosen = ?precision,
-            %cpu,
-            bf16 = support.describe(),
-            "arithmetic precision"
-        );
-        Ok(precision)
+impl ResolvePrecision for PrecisionChoice {
+    fn resolve(self, work: Bf16Work, setting: &'static str) -> Result<Precision, PrecisionError> {
+        resolve_on(self, Bf16Support::of_this_cpu(), work, setting)
     }
+}
+
+fn resolve_on(
+    choice: PrecisionChoice,
+    support: Bf16Support,
+    work: Bf16Work,
+    setting: &'static str,
+) -> Result<Precision, PrecisionError> {
+    let cpu = model_name();
+    let precision = match (choice, support) {
+        (PrecisionChoice::F32, _) => Precision::F32,
+        (PrecisionChoice::Auto, Bf16Support::Native) => Precision::Bf16,
+        (PrecisionChoice::Auto, _) => Precision::F32,
+        (PrecisionChoice::Bf16, Bf16Support::Missing) if work == Bf16Work::Convolutions => {
+            return Err(PrecisionError::Bf16Unavailable { setting, cpu });
+        }
+        (PrecisionChoice::Bf16, Bf16Support::Native) => Precision::Bf16,
+        (PrecisionChoice::Bf16, _) => {
+            tracing::warn!(
+                %cpu,
+                "{setting}: this CPU has {}, so bf16 is emulated and slower than fp32; \
+                 auto or f32 would be faster",
+                support.describe()
+            );
+            Precision::Bf16
+        }
+    };
+    tracing::info!(
+        requested = %choice,
+        chosen = ?precision,
+        %cpu,
+        bf16 = support.describe(),
+        "arithmetic precision"
+    );
+    Ok(precision)
 }
 
 /// For tests of bf16 convolutions: whether they can run here. Where they cannot, says so on the
@@ -242,7 +204,7 @@ mod tests {
             (Bf16Support::Missing, Precision::F32),
         ] {
             for work in [Bf16Work::Products, Bf16Work::Convolutions] {
-                let got = PrecisionChoice::Auto.resolve_on(support, work, "--precision");
+                let got = resolve_on(PrecisionChoice::Auto, support, work, "--precision");
                 assert_eq!(got, Ok(expected), "{support:?} {work:?}");
             }
         }
@@ -250,7 +212,7 @@ mod tests {
 
     #[test]
     fn explicit_bf16_runs_where_it_can_and_is_refused_for_convolutions_without_kernels() {
-        let bf16 = |support, work| PrecisionChoice::Bf16.resolve_on(support, work, "--bf16");
+        let bf16 = |support, work| resolve_on(PrecisionChoice::Bf16, support, work, "--bf16");
         assert_eq!(
             bf16(Bf16Support::Emulated, Bf16Work::Convolutions),
             Ok(Precision::Bf16)
@@ -276,28 +238,9 @@ mod tests {
             Bf16Support::Emulated,
             Bf16Support::Missing,
         ] {
-            let got = PrecisionChoice::F32.resolve_on(support, Bf16Work::Convolutions, "x");
+            let got = resolve_on(PrecisionChoice::F32, support, Bf16Work::Convolutions, "x");
             assert_eq!(got, Ok(Precision::F32));
         }
-    }
-
-    #[test]
-    fn choices_parse_from_flags_and_run_files() {
-        for (text, choice) in [
-            ("auto", PrecisionChoice::Auto),
-            ("f32", PrecisionChoice::F32),
-            ("FP32", PrecisionChoice::F32),
-            ("bf16", PrecisionChoice::Bf16),
-        ] {
-            assert_eq!(text.parse::<PrecisionChoice>(), Ok(choice));
-        }
-        assert!("fp16".parse::<PrecisionChoice>().is_err());
-        #[derive(Deserialize)]
-        struct Section {
-            precision: PrecisionChoice,
-        }
-        let parsed: Section = serde_json::from_str(r#"{"precision": "bf16"}"#).unwrap();
-        assert_eq!(parsed.precision, PrecisionChoice::Bf16);
     }
 
     #[test]

@@ -17,99 +17,28 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use tch::{nn, nn::Module, Device, Kind, Tensor};
+use wsc_config::sac::{InvalidSac, SacConfig};
 use wsc_proto::messages::Weights;
 
 use crate::adam::Adam;
 use crate::compute::Precision;
-use crate::cpu::{Bf16Work, PrecisionChoice, PrecisionError};
+use crate::cpu::{Bf16Work, PrecisionError, ResolvePrecision};
 use crate::weights::{self, WeightsError};
 
 mod critic;
 use critic::TwinCritic;
 
-/// SAC settings; defaults are the paper's (DESIGN section 8, reference section 4.3).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SacConfig {
-    /// Hidden layer widths of the policy and of each critic.
-    pub hidden: Vec<i64>,
-    pub discount: f64,
-    /// Polyak rate of the target critics, applied every update.
-    pub tau: f64,
-    pub policy_lr: f64,
-    pub q_lr: f64,
-    pub alpha_lr: f64,
-    pub reward_scale: f64,
-    /// Entropy target; `None` means -|A|.
-    pub target_entropy: Option<f64>,
-    /// The policy's log standard deviation is clamped to this range.
-    pub log_std_min: f64,
-    pub log_std_max: f64,
-    /// Arithmetic of the hidden layers: "auto", "f32", or "bf16" (bfloat16 products, fp32 everything
-    /// else).
-    pub precision: PrecisionChoice,
-}
-
-impl Default for SacConfig {
-    fn default() -> Self {
-        Self {
-            hidden: vec![400, 300],
-            discount: 0.99,
-            tau: 0.001,
-            policy_lr: 1e-3,
-            q_lr: 1e-3,
-            alpha_lr: 1e-3,
-            reward_scale: 1.0,
-            target_entropy: None,
-            log_std_min: -20.0,
-            log_std_max: 2.0,
-            precision: PrecisionChoice::Auto,
-        }
-    }
-}
-
-impl SacConfig {
-    /// The hidden layers' arithmetic on this CPU (logged; see [`crate::cpu`]).
-    pub fn resolve_precision(&self) -> Result<Precision, PrecisionError> {
-        self.precision
-            .resolve(Bf16Work::Products, "precision in [sac]")
-    }
-
-    pub fn validate(&self) -> Result<(), SacError> {
-        let bad = |what: &str, why: &str| {
-            Err(SacError::Config(format!(
-                "{what} {why} (in the [sac] section)"
-            )))
-        };
-        if self.hidden.is_empty() || self.hidden.iter().any(|&h| h <= 0) {
-            return bad("hidden", "must list at least one positive width");
-        }
-        if !(0.0..=1.0).contains(&self.discount) {
-            return bad("discount", "must lie in [0, 1]");
-        }
-        if !(self.tau > 0.0 && self.tau <= 1.0) {
-            return bad("tau", "must lie in (0, 1]");
-        }
-        for (what, lr) in [
-            ("policy_lr", self.policy_lr),
-            ("q_lr", self.q_lr),
-            ("alpha_lr", self.alpha_lr),
-        ] {
-            if !(lr > 0.0 && lr.is_finite()) {
-                return bad(what, "must be a positive number");
-            }
-        }
-        if self.log_std_min >= self.log_std_max {
-            return bad("log_std_min", "must be below log_std_max");
-        }
-        Ok(())
-    }
+/// The hidden layers' arithmetic on this CPU (logged; see [`crate::cpu`]).
+pub fn resolve_precision(config: &SacConfig) -> Result<Precision, PrecisionError> {
+    config
+        .precision
+        .resolve(Bf16Work::Products, "precision in [sac]")
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum SacError {
-    #[error("invalid SAC configuration: {0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] InvalidSac),
     #[error("batch is not usable: {0}")]
     Batch(String),
     #[error("{what} became {value} at update {update}; the networks were not stepped with it")]
@@ -371,7 +300,7 @@ impl Sac {
         seed: i64,
     ) -> Result<Self, SacError> {
         config.validate()?;
-        let precision = config.resolve_precision()?;
+        let precision = resolve_precision(&config)?;
         tch::manual_seed(seed);
         let device = Device::Cpu;
         let policy_vs = nn::VarStore::new(device);
@@ -667,6 +596,7 @@ fn copy_into(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use wsc_config::precision::PrecisionChoice;
 
     /// libtorch's generator is global: tests that seed it must not interleave.
     static TORCH_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());

@@ -2,22 +2,18 @@
 //! so that each binary holds only its own job.
 //!
 //! * [`network`]: zenoh endpoints from flags or a zenoh config file, multicast scouting off by default.
-//! * [`config_file`]: typed TOML configuration files with errors that name the file and the field.
 //! * [`declare`]: zenoh declarations whose errors name what was declared and on which key.
 //! * [`method`]: the run's method (WSC or RIG) and its goal prior.
 //! * [`query`]: one query, one decoded answer, with a timeout.
-//! * [`seconds`]: durations in run files, written as seconds and held as `Duration`.
 //! * [`shutdown`]: SIGTERM/SIGINT as a flag that every loop polls, and sleeps that wake up for it.
 //! * [`stats`]: the typed stats every process publishes, its liveliness token, and the watcher that
 //!   reads them.
 //! * [`waiting`]: rate-limited "still waiting for X" log lines, so no wait is silent.
 
-pub mod config_file;
 pub mod declare;
 pub mod method;
 pub mod network;
 pub mod query;
-pub mod seconds;
 pub mod shutdown;
 pub mod stats;
 pub mod waiting;

@@ -1,5 +1,5 @@
-//! The run's method, `method = "wsc"` (the default) or `method = "rig"` at the top of a run
-//! configuration file, and what it decides about goals. Every process of a run reads the same file:
+//! What the run's method (`method` at the top of the run file, `wsc_config::RunConfig`) decides about
+//! goals. Every process of a run reads the same file:
 //!
 //! | | WSC | RIG |
 //! |---|---|---|
@@ -10,42 +10,9 @@
 //! Everything else (replay, relabelling fractions, SAC, the policy's VAE observation) is shared, so a
 //! WSC and a RIG run at the same budget differ only in the goal space.
 
-use std::path::Path;
-
 use rand::Rng;
 
-use crate::config_file::{self, ConfigError};
 pub use wsc_proto::messages::SampleKind as Method;
-
-/// The methods this build can train.
-pub const SUPPORTED: [Method; 2] = [Method::Wsc, Method::Rig];
-
-/// Reads `method` from the run configuration file (WSC without a file or without the key), refusing
-/// a method this build cannot train.
-pub fn load(path: Option<&Path>) -> Result<Method, ConfigError> {
-    let method: Method = config_file::load_section(path, "method")?;
-    check(method).map_err(|e| ConfigError::Parse {
-        path: path.map(Path::to_path_buf).unwrap_or_default(),
-        reason: e.to_string(),
-    })?;
-    Ok(method)
-}
-
-/// A method this build cannot train.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("method {method} is not implemented; the supported methods are {}", SUPPORTED.map(Method::name).join(", "))]
-pub struct UnsupportedMethod {
-    pub method: Method,
-}
-
-/// `Ok` for a method this build trains.
-pub fn check(method: Method) -> Result<(), UnsupportedMethod> {
-    if SUPPORTED.contains(&method) {
-        Ok(())
-    } else {
-        Err(UnsupportedMethod { method })
-    }
-}
 
 /// The goal dimension: `|I|` for WSC, the VAE latent size for the VAE-space methods.
 pub fn goal_dim(method: Method, interest: usize, vae_latents: usize) -> usize {
@@ -85,26 +52,6 @@ fn standard_normal(rng: &mut impl Rng) -> f32 {
 mod tests {
     use super::*;
     use rand::SeedableRng;
-
-    #[test]
-    fn read_from_the_top_of_a_run_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("run.toml");
-        std::fs::write(&p, "[learner]\nbatch_size = 3\n").unwrap();
-        assert_eq!(load(Some(&p)).unwrap(), Method::Wsc);
-        assert_eq!(load(None).unwrap(), Method::Wsc);
-        std::fs::write(&p, "method = \"rig\"\n[learner]\nbatch_size = 3\n").unwrap();
-        assert_eq!(load(Some(&p)).unwrap(), Method::Rig);
-        std::fs::write(&p, "method = \"skewfit\"\n").unwrap();
-        let err = load(Some(&p)).unwrap_err().to_string();
-        assert!(
-            err.contains("skewfit is not implemented") && err.contains("wsc, rig"),
-            "{err}"
-        );
-        std::fs::write(&p, "method = \"rgi\"\n").unwrap();
-        let err = load(Some(&p)).unwrap_err().to_string();
-        assert!(err.contains("rgi") && err.contains("run.toml"), "{err}");
-    }
 
     #[test]
     fn priors_have_the_right_distribution() {

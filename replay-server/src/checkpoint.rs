@@ -16,8 +16,8 @@ use wsc_node::method::Method;
 use wsc_proto::messages::Episode;
 use wsc_proto::WireMessage;
 
-use crate::config::{LimiterConfig, RelabelConfig, ReplayConfig};
 use crate::limiter::LimiterCounters;
+use wsc_config::replay::{LimiterConfig, RelabelConfig, ReplayConfig};
 
 const MAGIC: &[u8; 8] = b"WSCREPL\x01";
 /// The file name inside the replay's state directory.

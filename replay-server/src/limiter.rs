@@ -9,7 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::LimiterConfig;
+use wsc_config::replay::LimiterConfig;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 #[error("rate limiter configuration refused: {0}")]

@@ -6,9 +6,10 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Parser;
+use wsc_config::RunConfig;
 use wsc_node::network::NetworkArgs;
 use wsc_node::shutdown::Shutdown;
-use wsc_replay::config::{ReplayConfig, ReplayOptions};
+use wsc_replay::config::ReplayOptions;
 use wsc_replay::service::serve;
 
 /// The replay server of a wsc run.
@@ -21,8 +22,8 @@ struct Args {
     /// Task the episodes come from (decides the relabelling fractions and the episode length).
     #[arg(long = "env", default_value = "push1")]
     task: String,
-    /// Run configuration (TOML); this server reads `method` and its [replay] section, and missing
-    /// keys keep their defaults (see --print-config).
+    /// Run configuration (TOML), checked whole at start; this server uses `method` and [replay], and
+    /// missing keys keep their defaults (see --print-config).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Directory for the checkpoint (`replay.ckpt`); restored from on start when present.
@@ -31,7 +32,7 @@ struct Args {
     /// Process id in stats and liveliness keys.
     #[arg(long, default_value = "replay")]
     id: String,
-    /// Print the effective `method` and [replay] configuration as TOML and exit.
+    /// Print the effective run configuration (every section, defaults filled in) as TOML and exit.
     #[arg(long)]
     print_config: bool,
     #[command(flatten)]
@@ -44,22 +45,9 @@ fn main() -> ExitCode {
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
-    let replay: ReplayConfig =
-        wsc_node::config_file::load_section(args.config.as_deref(), "replay")?;
-    let method = wsc_node::method::load(args.config.as_deref())?;
+    let run = RunConfig::load(args.config.as_deref())?;
     if args.print_config {
-        // The printout is itself a valid run file: [replay] has tables of its own, so it is printed
-        // as one document rather than section by section.
-        #[derive(serde::Serialize)]
-        struct RunFile<'a> {
-            method: wsc_node::method::Method,
-            replay: &'a ReplayConfig,
-        }
-        let file = RunFile {
-            method,
-            replay: &replay,
-        };
-        print!("{}", wsc_node::config_file::to_toml(&file));
+        print!("{}", run.to_toml());
         return Ok(());
     }
     let options = ReplayOptions {
@@ -67,8 +55,8 @@ fn run(args: Args) -> anyhow::Result<()> {
         task: args.task,
         state_dir: args.state_dir,
         id: args.id,
-        method,
-        replay,
+        method: run.method,
+        replay: run.replay,
         network: args.network,
     };
     let shutdown = Shutdown::install().context("installing signal handlers")?;

@@ -12,11 +12,12 @@
 //! `r = -||e_I(s_{t+1}) - z_g||_2` (RIG: the VAE means).
 
 use rand::Rng;
+use wsc_config::method::{self as supported, UnsupportedMethod};
+use wsc_config::replay::RelabelConfig;
 use wsc_node::method::{self, Method};
 use wsc_proto::messages::{TransitionBatch, IMAGE_BYTES};
 use wsc_tasks::Task;
 
-use crate::config::RelabelConfig;
 use crate::store::EpisodeStore;
 
 /// Where a relabelled goal came from (counted in stats and checked by tests).
@@ -31,7 +32,7 @@ pub enum GoalSource {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RelabelError {
     #[error(transparent)]
-    Method(#[from] method::UnsupportedMethod),
+    Method(#[from] UnsupportedMethod),
     #[error("relabel.{what} is {value}; it must lie in [0, 1]")]
     Fraction { what: &'static str, value: f32 },
     #[error("relabel fractions add up to {} (rollout {rollout} + prior {prior}); at most 1", rollout + prior)]
@@ -47,7 +48,7 @@ pub struct Relabeller {
 
 impl Relabeller {
     pub fn new(config: &RelabelConfig, task: &Task, method: Method) -> Result<Self, RelabelError> {
-        method::check(method)?;
+        supported::check(method)?;
         let rollout = config.rollout_goal_fraction;
         let prior = config
             .prior_goal_fraction

@@ -13,10 +13,10 @@ use wsc_proto::{WireMessage, PROTOCOL_VERSION};
 use wsc_tasks::Task;
 
 use crate::checkpoint::{self, Counters, Header};
-use crate::config::ReplayConfig;
 use crate::limiter::{NotNow, RateLimiter};
 use crate::relabel::Relabeller;
 use crate::store::EpisodeStore;
+use wsc_config::replay::ReplayConfig;
 
 /// What happened to an offered episode.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -267,8 +267,8 @@ impl Replay {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::LimiterConfig;
     use crate::store::tests::episode;
+    use wsc_config::replay::LimiterConfig;
     use wsc_proto::messages::SampleKind;
 
     fn small() -> ReplayConfig {

@@ -5,7 +5,8 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use wsc_models::cpu::{Bf16Work, PrecisionChoice};
+use wsc_config::precision::PrecisionChoice;
+use wsc_models::cpu::{Bf16Work, ResolvePrecision};
 use wsc_models::disentangle::{
     self, DisentangleConfig, EvalRecord, Event, ImagesWithFactors, LearningRateDrops, RankLabels,
 };

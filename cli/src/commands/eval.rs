@@ -11,8 +11,8 @@ use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
 use wsc_actor::agent::Agent;
 use wsc_actor::rollout::{episode_seed, run_episode, Goal};
+use wsc_config::RunConfig;
 use wsc_envs::{Env, Task};
-use wsc_models::sac::SacConfig;
 
 use wsc_plots::{LineFigure, Reference, Series};
 
@@ -139,8 +139,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     super::set_torch_threads(args.threads);
     let info = RunInfo::load(&args.run)?;
     let task = Task::by_name(&info.task)?;
-    let sac: SacConfig = wsc_node::config_file::load_section(info.config.as_deref(), "sac")?;
-    let method = wsc_node::method::load(info.config.as_deref())?;
+    let RunConfig { sac, method, .. } = RunConfig::load(info.config.as_deref())?;
     let checkpoint = info.learner.join("checkpoint");
     let state = wsc_learner::checkpoint::read_state(&info.learner)?.with_context(|| {
         format!(

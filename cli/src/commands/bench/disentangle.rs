@@ -5,6 +5,8 @@ use std::time::Instant;
 
 use anyhow::bail;
 use rand::{Rng, SeedableRng};
+use wsc_config::precision::PrecisionChoice;
+use wsc_models::cpu::{Bf16Work, ResolvePrecision};
 
 use super::baseline::{median, torch_baseline, BaselineArgs};
 
@@ -69,10 +71,7 @@ pub fn run(args: DisentangleArgs) -> anyhow::Result<ExitCode> {
     );
     let mut precisions = vec![Precision::F32];
     if args.bf16 {
-        precisions.push(
-            wsc_models::cpu::PrecisionChoice::Bf16
-                .resolve(wsc_models::cpu::Bf16Work::Convolutions, "--bf16")?,
-        );
+        precisions.push(PrecisionChoice::Bf16.resolve(Bf16Work::Convolutions, "--bf16")?);
     }
     let script_args = [
         "--iters".to_string(),

@@ -6,10 +6,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::bail;
+use wsc_config::replay::{LimiterConfig, ReplayConfig};
 use wsc_envs::Task;
 use wsc_proto::messages::{ActorId, Episode, SampleKind, SampleRequest, IMAGE_BYTES};
 use wsc_proto::WireMessage;
-use wsc_replay::config::{LimiterConfig, ReplayConfig};
 use wsc_replay::replay::{Insert, Replay};
 
 use super::baseline::median;

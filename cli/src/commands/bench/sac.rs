@@ -8,8 +8,9 @@ use std::time::Instant;
 use anyhow::bail;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use wsc_config::sac::SacConfig;
 use wsc_models::compute::Precision;
-use wsc_models::sac::{Sac, SacConfig};
+use wsc_models::sac::Sac;
 use wsc_proto::messages::{SampleReply, TransitionBatch};
 use wsc_proto::WireMessage;
 

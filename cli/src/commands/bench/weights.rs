@@ -14,7 +14,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use tch::{nn, Device};
-use wsc_models::sac::{Policy, Sac, SacConfig};
+use wsc_config::sac::SacConfig;
+use wsc_models::sac::{Policy, Sac};
 use wsc_models::weights;
 use wsc_node::network::{Mode, NetworkArgs};
 use wsc_proto::messages::Weights;

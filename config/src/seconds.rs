@@ -1,6 +1,6 @@
 //! Durations in run files: written as seconds (`stats_every_s = 2.0`, integers accepted), held as
 //! [`Duration`] once parsed, so that no service converts a float at each use. Negative, NaN and infinite
-//! values are refused with the value in the message. Use with `#[serde(with = "wsc_node::seconds")]`.
+//! values are refused with the value in the message. Use with `#[serde(with = "wsc_config::seconds")]`.
 
 use std::time::Duration;
 

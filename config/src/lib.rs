@@ -1,0 +1,212 @@
+//! `wsc-config`: the run configuration file, one typed struct ([`RunConfig`]) with a section per
+//! process kind. Every process of a run reads the same file and takes the sections it needs; a file
+//! only names what it changes, and whatever it leaves out keeps the documented default (the paper's
+//! values). An unknown section or key, a mistyped value, an unsupported method or a setting no process
+//! could train with is refused when the file is read, with the file and the key in the message, so a
+//! typo cannot silently fall back to a default.
+//!
+//! No section depends on libtorch or MuJoCo, so the replay server reads the file without linking
+//! either.
+//!
+//! * [`actor`], [`replay`], [`learner`], [`sac`]: the sections.
+//! * [`method`]: the methods this build trains.
+//! * [`precision`]: the arithmetic a user asks for, resolved per CPU by `wsc_models::cpu`.
+//! * [`seconds`]: durations written as seconds and held as `Duration`.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+pub mod actor;
+pub mod learner;
+pub mod method;
+pub mod precision;
+pub mod replay;
+pub mod sac;
+pub mod seconds;
+
+use actor::ActorConfig;
+use learner::LearnerConfig;
+use method::Method;
+use replay::ReplayConfig;
+use sac::SacConfig;
+
+/// A whole run file. `method` is top-level; `[sac]` is shared by the learner and the actors (the
+/// policy's shape and arithmetic); the other sections belong to one process kind each.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// The goal space and prior (see `wsc_node::method`).
+    pub method: Method,
+    pub sac: SacConfig,
+    pub replay: ReplayConfig,
+    pub learner: LearnerConfig,
+    pub actor: ActorConfig,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            method: Method::Wsc,
+            sac: SacConfig::default(),
+            replay: ReplayConfig::default(),
+            learner: LearnerConfig::default(),
+            actor: ActorConfig::default(),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read run configuration {path}: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("run configuration {path}: {reason}")]
+    Invalid { path: PathBuf, reason: String },
+}
+
+impl RunConfig {
+    /// Reads the run file at `path`, or the defaults without one, and checks every section.
+    pub fn load(path: Option<&Path>) -> Result<Self, ConfigError> {
+        let Some(path) = path else {
+            return Ok(Self::default());
+        };
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text).map_err(|reason| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            reason,
+        })
+    }
+
+    /// Parses and checks a run file's text; the error says what is wrong and where.
+    fn parse(text: &str) -> Result<Self, String> {
+        let config: RunConfig =
+            toml::from_str(text).map_err(|e| e.to_string().trim().to_owned())?;
+        method::check(config.method).map_err(|e| e.to_string())?;
+        config.sac.validate().map_err(|e| e.to_string())?;
+        config.learner.validate().map_err(|e| e.to_string())?;
+        Ok(config)
+    }
+
+    /// The configuration as a run file (every key with its value), for `--print-config`; reading the
+    /// printout back gives the same configuration.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self)
+            .unwrap_or_else(|e| format!("# not representable as TOML: {e}\n"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &tempfile::TempDir, text: &str) -> PathBuf {
+        let path = dir.path().join("run.toml");
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    fn refused(dir: &tempfile::TempDir, text: &str) -> String {
+        let path = write(dir, text);
+        let err = RunConfig::load(Some(&path)).unwrap_err().to_string();
+        assert!(err.contains("run.toml"), "{err}");
+        err
+    }
+
+    #[test]
+    fn a_partial_file_keeps_every_other_default() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write(
+            &dir,
+            "method = \"rig\"\n[learner]\nbatch_size = 3\n[replay.limiter]\nmin_size = 7\n",
+        );
+        let config = RunConfig::load(Some(&path)).unwrap();
+        let mut expected = RunConfig {
+            method: Method::Rig,
+            ..RunConfig::default()
+        };
+        expected.learner.batch_size = 3;
+        expected.replay.limiter.min_size = 7;
+        assert_eq!(config, expected);
+        assert_eq!(RunConfig::load(None).unwrap(), RunConfig::default());
+        assert_eq!(RunConfig::default().method, Method::Wsc);
+    }
+
+    #[test]
+    fn unknown_sections_and_keys_are_refused_with_their_names() {
+        let dir = tempfile::tempdir().unwrap();
+        let err = refused(&dir, "[lerner]\nbatch_size = 3\n");
+        assert!(err.contains("lerner"), "{err}");
+        let err = refused(&dir, "[eval]\ngoals = 3\n");
+        assert!(err.contains("eval"), "{err}");
+        let err = refused(&dir, "[learner]\nbacth_size = 3\n");
+        assert!(err.contains("bacth_size"), "{err}");
+        let err = refused(&dir, "[replay.relabel]\nprior_goal = 0.5\n");
+        assert!(err.contains("prior_goal"), "{err}");
+        let err = refused(&dir, "[learner]\nbatch_size = \"three\"\n");
+        assert!(err.contains("batch_size"), "{err}");
+        let err = refused(&dir, "[actor]\nstats_every_s = -1\n");
+        assert!(err.contains("-1 is not a duration"), "{err}");
+    }
+
+    #[test]
+    fn methods_and_settings_no_process_can_train_with_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let err = refused(&dir, "method = \"skewfit\"\n");
+        assert!(
+            err.contains("skewfit is not implemented") && err.contains("wsc, rig"),
+            "{err}"
+        );
+        let err = refused(&dir, "method = \"rgi\"\n");
+        assert!(err.contains("rgi"), "{err}");
+        let err = refused(&dir, "[sac]\ntau = 0\n");
+        assert!(err.contains("tau") && err.contains("[sac]"), "{err}");
+        let err = refused(&dir, "[learner]\nbatch_size = 0\n");
+        assert!(err.contains("batch_size"), "{err}");
+    }
+
+    #[test]
+    fn the_printout_is_a_run_file_that_reads_back_the_same() {
+        let mut config = RunConfig {
+            method: Method::Rig,
+            ..RunConfig::default()
+        };
+        config.replay.relabel.prior_goal_fraction = Some(0.25);
+        config.actor.stats_every_s = std::time::Duration::from_millis(1500);
+        config.sac.precision = precision::PrecisionChoice::F32;
+        let text = config.to_toml();
+        assert!(text.starts_with("method = \"rig\""), "{text}");
+        for table in [
+            "[sac]",
+            "[replay]",
+            "[replay.limiter]",
+            "[learner]",
+            "[actor]",
+        ] {
+            assert!(text.contains(table), "{table} missing:\n{text}");
+        }
+        assert_eq!(RunConfig::parse(&text), Ok(config));
+        let defaults = RunConfig::default().to_toml();
+        assert_eq!(RunConfig::parse(&defaults), Ok(RunConfig::default()));
+    }
+
+    #[test]
+    fn the_shipped_run_files_read() {
+        let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/configs");
+        let mut read = 0;
+        for entry in std::fs::read_dir(&configs).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                RunConfig::load(Some(&path)).unwrap_or_else(|e| panic!("{e}"));
+                read += 1;
+            }
+        }
+        assert!(read > 0, "no run file in {}", configs.display());
+    }
+}
