@@ -1,18 +1,27 @@
-//! `wsc bench e2e`: the whole distributed loop on this machine, once per actor count: a `wsc router`,
-//! `wsc-replay`, `wsc-learner` and N `wsc-actor` processes (the binaries next to this one), exactly as
-//! `deploy/compose up` starts them. After the replay's warm-up and a settling time, env steps per
-//! second (transitions the replay received) and updates per second (the learner's counter) are read
-//! from the processes' own stats over a measurement window.
+//! `wsc bench e2e`: the whole distributed loop on this machine, once per actor count, with the
+//! settings `deploy/compose up` uses: a `wsc router` process, the replay and the learner as their
+//! library services (`serve`, each on a thread of this process, logging to its own file), and N
+//! `wsc-actor` processes (the binary next to this one). After the replay's warm-up and a settling time,
+//! env steps per second (transitions the replay received) and updates per second (the learner's
+//! counter) are read from the services' own stats over a measurement window.
+//!
+//! The actors stay processes because each sets libtorch's process-wide thread pool to one thread while
+//! the learner uses every core; in one process they would share one pool, which no deployment does.
+//! This process does no torch work of its own, so the learner's pool here is the learner's alone.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use wsc_config::RunConfig;
+use wsc_learner::config::LearnerOptions;
 use wsc_node::network::{Mode, NetworkArgs};
+use wsc_node::shutdown::Shutdown;
 use wsc_node::stats::StatsWatcher;
 use wsc_proto::stats::StatsRecord;
 use wsc_proto::topics::{Role, Topics};
+use wsc_replay::config::ReplayOptions;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -60,6 +69,12 @@ impl Drop for Processes {
 }
 
 impl Processes {
+    /// The router (started first) apart from the others, so that it can be stopped last.
+    fn split_router(mut self) -> (Processes, Processes) {
+        let others = self.0.split_off(1.min(self.0.len()));
+        (Processes(others), Processes(std::mem::take(&mut self.0)))
+    }
+
     fn spawn(
         &mut self,
         name: &str,
@@ -89,6 +104,74 @@ impl Processes {
             }
         }
         Ok(())
+    }
+}
+
+/// The services running on threads of this process; dropping it asks them to stop and waits for
+/// them (each checkpoints on the way out, as on SIGTERM).
+struct Services {
+    shutdown: Shutdown,
+    threads: Vec<(String, std::thread::JoinHandle<anyhow::Result<()>>)>,
+}
+
+impl Services {
+    fn new() -> Self {
+        Self {
+            shutdown: Shutdown::manual(),
+            threads: Vec::new(),
+        }
+    }
+
+    /// Runs `serve` on a thread named `name`, its log lines in `<logs>/<name>.log`.
+    fn start(
+        &mut self,
+        name: &str,
+        logs: &Path,
+        serve: impl FnOnce(&Shutdown) -> anyhow::Result<()> + Send + 'static,
+    ) -> anyhow::Result<()> {
+        let log = std::fs::File::create(logs.join(format!("{name}.log")))?;
+        let shutdown = self.shutdown.clone();
+        let thread = std::thread::Builder::new()
+            .name(name.to_string())
+            .spawn(move || {
+                let subscriber = tracing_subscriber::fmt()
+                    .with_env_filter(wsc_node::log_filter())
+                    .with_writer(std::sync::Mutex::new(log))
+                    .with_ansi(false)
+                    .finish();
+                tracing::subscriber::with_default(subscriber, || serve(&shutdown))
+            })
+            .with_context(|| format!("starting the {name} thread"))?;
+        self.threads.push((name.to_string(), thread));
+        Ok(())
+    }
+
+    /// Fails with a service's own error if any has stopped.
+    fn check_running(&mut self, logs: &Path) -> anyhow::Result<()> {
+        let Some(i) = self.threads.iter().position(|(_, t)| t.is_finished()) else {
+            return Ok(());
+        };
+        let (name, thread) = self.threads.swap_remove(i);
+        let log = logs.join(format!("{name}.log"));
+        match thread.join() {
+            Ok(Ok(())) => bail!("the {name} stopped early; see {}", log.display()),
+            Ok(Err(e)) => Err(e.context(format!("the {name} failed; see {}", log.display()))),
+            Err(_) => bail!("the {name} panicked; see {}", log.display()),
+        }
+    }
+}
+
+impl Drop for Services {
+    fn drop(&mut self) {
+        self.shutdown.request();
+        // The learner before the replay, as compose stops them.
+        for (name, thread) in self.threads.drain(..).rev() {
+            match thread.join() {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => eprintln!("{name}: {e:#}"),
+                Err(_) => eprintln!("{name} panicked"),
+            }
+        }
     }
 }
 
@@ -153,23 +236,37 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     let session = NetworkArgs::client_of(&endpoint).open(Mode::Client)?;
     let watcher = StatsWatcher::subscribe(&session, Some(&Topics::new(&run)?))?;
 
-    procs.spawn(
-        "replay",
-        &bin.join("wsc-replay"),
-        &common(&["--state-dir".into(), s(&root.join("replay"))]),
-        &logs,
-    )?;
-    procs.spawn(
-        "learner",
-        &bin.join("wsc-learner"),
-        &common(&[
-            "--vae".into(),
-            s(&p1.join("vae")),
-            "--out".into(),
-            s(&root.join("learner")),
-        ]),
-        &logs,
-    )?;
+    let run_config = RunConfig::load(Some(&args.config))?;
+    let mut services = Services::new();
+    let network = NetworkArgs::client_of(&endpoint);
+    let replay = ReplayOptions {
+        run: run.clone(),
+        task: args.task.clone(),
+        state_dir: root.join("replay"),
+        id: "replay".into(),
+        method: run_config.method,
+        replay: run_config.replay.clone(),
+        network: network.clone(),
+    };
+    services.start("replay", &logs, move |shutdown| {
+        wsc_replay::service::serve(&replay, shutdown)
+    })?;
+    let learner = LearnerOptions {
+        run: run.clone(),
+        task: args.task.clone(),
+        vae: p1.join("vae"),
+        out: root.join("learner"),
+        method: run_config.method,
+        learner: run_config.learner.clone(),
+        sac: run_config.sac.clone(),
+        budget: None,
+        max_updates: None,
+        id: "learner".into(),
+        network,
+    };
+    services.start("learner", &logs, move |shutdown| {
+        wsc_learner::service::serve(&learner, shutdown)
+    })?;
     for i in 0..actors {
         let id = format!("actor-{i}");
         procs.spawn(
@@ -198,6 +295,7 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     let warm_deadline = Instant::now() + Duration::from_secs(900);
     while value(&watcher, Role::Learner, "learner", updates).is_none_or(|(_, u)| u < 1) {
         procs.check_alive(&logs)?;
+        services.check_running(&logs)?;
         if Instant::now() > warm_deadline {
             bail!(
                 "no learner update within 15 minutes; see {}",
@@ -208,6 +306,7 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     }
     std::thread::sleep(Duration::from_secs_f64(args.settle_s));
     procs.check_alive(&logs)?;
+    services.check_running(&logs)?;
     let read = || -> anyhow::Result<((f64, u64), (f64, u64))> {
         Ok((
             value(&watcher, Role::Replay, "replay", inserted).context("no replay stats")?,
@@ -218,6 +317,7 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     eprintln!("{actors} actor(s): measuring for {:.0} s", args.seconds);
     std::thread::sleep(Duration::from_secs_f64(args.seconds));
     procs.check_alive(&logs)?;
+    services.check_running(&logs)?;
     let (i1, u1) = read()?;
     let rate = |(t0, v0): (f64, u64), (t1, v1): (f64, u64)| {
         if t1 > t0 {
@@ -226,7 +326,11 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
             f64::NAN
         }
     };
-    drop(procs);
+    // Actors first, then the services, the router last, as compose stops them.
+    let (actor_procs, router) = procs.split_router();
+    drop(actor_procs);
+    drop(services);
+    drop(router);
     wsc_node::network::close(session);
     Ok(Measured {
         env_steps_per_s: rate(i0, i1),
@@ -261,21 +365,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let exe = std::env::current_exe().context("locating the wsc binary")?;
     let bin = exe.parent().context("the wsc binary has no folder")?;
-    for b in ["wsc-replay", "wsc-learner", "wsc-actor"] {
-        if !bin.join(b).exists() {
-            bail!(
-                "{} is missing: build with `cargo build --workspace --bins`",
-                bin.join(b).display()
-            );
-        }
+    if !bin.join("wsc-actor").exists() {
+        bail!(
+            "{} is missing: build with `cargo build --workspace --bins`",
+            bin.join("wsc-actor").display()
+        );
     }
     let mut rows = Vec::new();
     for &n in &args.actors {
         rows.push((n, measure_one(&args, n, bin)?));
     }
     println!(
-        "end to end: router + replay + learner + N actors ({}), {} config {}, {:.0} s window after \
-         warm-up and {:.0} s settling",
+        "end to end: router + replay + learner + N actor processes ({}), {} config {}, {:.0} s window \
+         after warm-up and {:.0} s settling",
         args.task,
         bin.file_name().map(|b| b.to_string_lossy()).unwrap_or_default(),
         args.config.display(),
