@@ -8,6 +8,7 @@
 //! wsc router --listen tcp/127.0.0.1:7447
 //! wsc monitor --run quick-1 --once
 //! wsc eval --run runs/push1 --goals 100
+//! wsc curves --run runs/push1-seed0 --run runs/push1-seed1 --out push1.png
 //! wsc bench env --env push1 --steps 2000
 //! ```
 
@@ -46,6 +47,9 @@ enum Command {
     Router(commands::router::Args),
     /// Evaluate a run's policy on held-out goal images (true goal distance) and plot its curve.
     Eval(commands::eval::Args),
+    /// Learning curves of several runs of one task in one figure, seeds of a method as a mean with
+    /// its 95% confidence band.
+    Curves(commands::curves::Args),
     /// Benchmarks that print their figure next to a baseline run in the same invocation.
     #[command(subcommand)]
     Bench(commands::bench::Bench),
@@ -78,6 +82,7 @@ fn writes_only_files_and_text(command: &Command) -> bool {
             | Command::Vae(_)
             | Command::Encode(_)
             | Command::Eval(_)
+            | Command::Curves(_)
     )
 }
 
@@ -102,6 +107,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Monitor(args) => commands::monitor::run(args),
         Command::Router(args) => commands::router::run(args),
         Command::Eval(args) => commands::eval::run(args),
+        Command::Curves(args) => commands::curves::run(args),
         Command::Bench(bench) => commands::bench::run(bench),
     }
 }

@@ -16,6 +16,9 @@
 //! # Ok::<(), wsc_plots::PlotError>(())
 //! ```
 //!
+//! Several seeds of one configuration become one [`Series`] with a 95% confidence band through
+//! [`across_seeds`].
+//!
 //! A line figure's x axis spans its data exactly; its y axis adds 5% above and below and starts at
 //! 0 when no value is negative, unless [`LineFigure::y_range`] fixes it.
 
@@ -30,6 +33,7 @@ mod line_figure;
 mod palette;
 mod png_file;
 mod raster;
+mod seeds;
 mod ticks;
 mod trajectory_figure;
 
@@ -41,6 +45,7 @@ pub use line_figure::{
 pub use palette::series_colour;
 pub use png_file::partial_path;
 pub use raster::{RgbImage, RgbView};
+pub use seeds::across_seeds;
 pub use trajectory_figure::{
     render_trajectory_figure, write_trajectory_figure, Trajectory, TrajectoryFigure,
 };

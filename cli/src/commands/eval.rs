@@ -2,7 +2,8 @@
 //! goal distance in raw units (final step and episode mean), next to two references measured the same
 //! way: the distance before any action and an untrained policy. Writes `eval.json` and `curve.png`
 //! (evaluation goal distance against env steps from the learner's `metrics.jsonl`), and on Push tasks
-//! the interpretability study (`interpret.png`, see [`super::interpret`]).
+//! the interpretability study (`interpret.png`, see [`super::interpret`]). `wsc curves` draws several
+//! runs in one figure.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -15,6 +16,8 @@ use wsc_config::RunConfig;
 use wsc_envs::{Env, Task};
 
 use wsc_plots::{LineFigure, Reference, Series};
+
+use super::curves::{distance_label, EvalCurve};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -247,42 +250,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Goal distance against env steps from the learner's metrics: consecutive lines are pooled until they
-/// hold at least `EVAL_POOL` evaluation episodes (a 10 s line has only a few), and the pool's mean is
-/// drawn at its last env-step count. `curve_latent.png` draws the exploration episodes' final distance
-/// in the normalised goal space, which every line carries.
+/// Goal distance against env steps from the learner's metrics ([`EvalCurve`]), and
+/// `curve_latent.png`: the exploration episodes' final distance in the normalised goal space.
 fn write_curve(metrics: &Path, out: &Path, task: &Task, before_acting: f64) -> anyhow::Result<()> {
-    const EVAL_POOL: f64 = 10.0;
-    let (mut finals, mut means, mut latent) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut n, mut final_sum, mut mean_sum) = (0.0, 0.0, 0.0);
-    for line in wsc_learner::progress::read(metrics)? {
-        let x = line.env_steps as f64;
-        if let Some(d) = line.latent_distance_final {
-            latent.push((x, d));
-        }
-        let episodes = line.eval_episodes as f64;
-        if let (Some(f), Some(m)) = (line.eval_final_distance, line.eval_mean_distance) {
-            n += episodes;
-            final_sum += f * episodes;
-            mean_sum += m * episodes;
-        }
-        if n >= EVAL_POOL {
-            finals.push((x, final_sum / n));
-            means.push((x, mean_sum / n));
-            (n, final_sum, mean_sum) = (0.0, 0.0, 0.0);
-        }
-    }
-    let unit = task
-        .distance_unit()
-        .map_or_else(|| "raw factor units".to_string(), str::to_string);
+    let curve = EvalCurve::read(metrics)?;
     let mut figure = LineFigure::new(
         format!("{}: evaluation goal distance", task.name),
         "environment steps",
-        format!("true goal distance ({unit})"),
+        distance_label(task),
     );
     figure.series = vec![
-        Series::new("final step", finals),
-        Series::new("episode mean", means),
+        Series::new("final step", curve.final_step),
+        Series::new("episode mean", curve.episode_mean),
     ];
     figure
         .references
@@ -293,7 +272,7 @@ fn write_curve(metrics: &Path, out: &Path, task: &Task, before_acting: f64) -> a
         "environment steps",
         "final distance to the goal (normalised latent units)",
     );
-    latent_figure.series = vec![Series::new("exploration episodes", latent)];
+    latent_figure.series = vec![Series::new("exploration episodes", curve.latent)];
     wsc_plots::write_line_figure(&latent_figure, &out.with_file_name("curve_latent.png"))?;
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod curves;
 pub mod dataset;
 pub mod disentangle;
 pub mod encode;

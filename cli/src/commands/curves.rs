@@ -1,0 +1,242 @@
+//! `wsc curves --run DIR --run DIR ...`: the learning curves of several runs of one task in one
+//! figure. Runs of the same method are seeds of one configuration and become one line, the mean
+//! across them, with its 95% confidence band (`wsc_plots::across_seeds`); a method with one run is
+//! drawn as it is. The before-acting distance that `wsc eval` measured is the dashed reference.
+//!
+//! Writes the figure and, beside it, a JSON summary of each method's curve at the last env step all
+//! its runs reached.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use serde::Serialize;
+use wsc_config::method::Method;
+use wsc_config::RunConfig;
+use wsc_envs::Task;
+use wsc_plots::{across_seeds, LineFigure, Reference};
+
+use super::eval::RunInfo;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// A run directory written by `deploy/compose up` (holds run.json); give one per run.
+    #[arg(long = "run", value_name = "DIR", required = true)]
+    runs: Vec<PathBuf>,
+    /// The figure (PNG); the summary goes beside it with the extension `.json`.
+    #[arg(long, value_name = "FILE.png", default_value = "curves.png")]
+    out: PathBuf,
+}
+
+/// A run's evaluation curve from the learner's `metrics.jsonl`: consecutive lines are pooled until
+/// they hold at least [`EVAL_POOL`] evaluation episodes (a 10 s line has only a few), and the pool's
+/// mean is one point at its last env-step count.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EvalCurve {
+    /// True goal distance at the last step of the evaluation episodes.
+    pub final_step: Vec<(f64, f64)>,
+    /// True goal distance averaged over the evaluation episodes' steps.
+    pub episode_mean: Vec<(f64, f64)>,
+    /// The exploration episodes' final distance in the normalised goal space (every line has it).
+    pub latent: Vec<(f64, f64)>,
+}
+
+/// Evaluation episodes per point of an [`EvalCurve`].
+pub const EVAL_POOL: f64 = 10.0;
+
+impl EvalCurve {
+    pub fn read(metrics: &Path) -> anyhow::Result<Self> {
+        let mut curve = EvalCurve::default();
+        let (mut n, mut final_sum, mut mean_sum) = (0.0, 0.0, 0.0);
+        for line in wsc_learner::progress::read(metrics)? {
+            let x = line.env_steps as f64;
+            if let Some(d) = line.latent_distance_final {
+                curve.latent.push((x, d));
+            }
+            let episodes = line.eval_episodes as f64;
+            if let (Some(f), Some(m)) = (line.eval_final_distance, line.eval_mean_distance) {
+                n += episodes;
+                final_sum += f * episodes;
+                mean_sum += m * episodes;
+            }
+            if n >= EVAL_POOL {
+                curve.final_step.push((x, final_sum / n));
+                curve.episode_mean.push((x, mean_sum / n));
+                (n, final_sum, mean_sum) = (0.0, 0.0, 0.0);
+            }
+        }
+        Ok(curve)
+    }
+}
+
+/// The y label of a goal-distance axis on `task`.
+pub fn distance_label(task: &Task) -> String {
+    let unit = task
+        .distance_unit()
+        .map_or_else(|| "raw factor units".to_string(), str::to_string);
+    format!("true goal distance ({unit})")
+}
+
+/// The name a paper gives the method.
+fn method_label(method: Method) -> &'static str {
+    match method {
+        Method::Wsc => "WSC",
+        Method::Her => "HER",
+        Method::Rig => "RIG",
+        Method::SkewFit => "SkewFit",
+    }
+}
+
+struct RunCurve {
+    dir: PathBuf,
+    method: Method,
+    curve: EvalCurve,
+    before_acting: Option<f64>,
+}
+
+fn read_run(dir: &Path) -> anyhow::Result<(String, RunCurve)> {
+    let info = RunInfo::load(dir)?;
+    let method = RunConfig::load(info.config.as_deref())?.method;
+    let curve = EvalCurve::read(&info.learner.join("metrics.jsonl"))?;
+    // `wsc eval` measures the distance before acting on the same goals; without it there is no
+    // reference line from this run.
+    let before_acting = match std::fs::read_to_string(dir.join("eval.json")) {
+        Ok(text) => {
+            #[derive(serde::Deserialize)]
+            struct Eval {
+                initial_distance_mean: f64,
+            }
+            let eval: Eval = serde_json::from_str(&text)
+                .with_context(|| format!("parsing {}", dir.join("eval.json").display()))?;
+            Some(eval.initial_distance_mean)
+        }
+        Err(_) => None,
+    };
+    Ok((
+        info.task,
+        RunCurve {
+            dir: dir.to_path_buf(),
+            method,
+            curve,
+            before_acting,
+        },
+    ))
+}
+
+/// One method's line in the summary.
+#[derive(Debug, Serialize)]
+struct MethodSummary {
+    method: Method,
+    runs: Vec<PathBuf>,
+    /// The last env step every run reached, and the mean final-step distance there.
+    env_steps: Option<f64>,
+    final_distance_mean: Option<f64>,
+    /// Half-width of the 95% confidence interval of that mean (absent with one run).
+    final_distance_ci95: Option<f64>,
+}
+
+#[derive(Debug, Serialize)]
+struct Summary {
+    task: String,
+    before_acting: Option<f64>,
+    methods: Vec<MethodSummary>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let mut task_name: Option<String> = None;
+    let mut by_method: BTreeMap<&'static str, Vec<RunCurve>> = BTreeMap::new();
+    for dir in &args.runs {
+        let (name, run) = read_run(dir)?;
+        match &task_name {
+            Some(t) if *t != name => bail!(
+                "{} is a {name} run but {} is {t}: one figure holds one task",
+                dir.display(),
+                args.runs[0].display()
+            ),
+            _ => task_name = Some(name),
+        }
+        if run.curve.final_step.is_empty() {
+            tracing::warn!(
+                run = %dir.display(),
+                "no evaluation point yet (each needs {EVAL_POOL} evaluation episodes)"
+            );
+        }
+        by_method
+            .entry(method_label(run.method))
+            .or_default()
+            .push(run);
+    }
+    let task_name = task_name.context("no run given")?;
+    let task = Task::by_name(&task_name)?;
+    let references: Vec<f64> = by_method
+        .values()
+        .flatten()
+        .filter_map(|r| r.before_acting)
+        .collect();
+    let before_acting =
+        (!references.is_empty()).then(|| references.iter().sum::<f64>() / references.len() as f64);
+
+    let mut figure = LineFigure::new(
+        format!("{}: evaluation goal distance", task.name),
+        "environment steps",
+        distance_label(task),
+    );
+    let mut summary = Summary {
+        task: task_name,
+        before_acting,
+        methods: Vec::new(),
+    };
+    for (label, runs) in &by_method {
+        let curves: Vec<Vec<(f64, f64)>> =
+            runs.iter().map(|r| r.curve.final_step.clone()).collect();
+        let name = match runs.len() {
+            1 => label.to_string(),
+            n => format!("{label} ({n} seeds, 95% CI)"),
+        };
+        let series = across_seeds(name, &curves);
+        let last = series.as_ref().and_then(|s| {
+            let i = s.points.len().checked_sub(1)?;
+            let half = s.band.as_ref().map(|b| (b[i].hi - b[i].lo) / 2.0);
+            Some((s.points[i], half))
+        });
+        if series.is_none() && runs.len() > 1 {
+            tracing::warn!(
+                method = label,
+                "the runs share no range of env steps with evaluation points; not drawn"
+            );
+        }
+        summary.methods.push(MethodSummary {
+            method: runs[0].method,
+            runs: runs.iter().map(|r| r.dir.clone()).collect(),
+            env_steps: last.map(|((x, _), _)| x),
+            final_distance_mean: last.map(|((_, y), _)| y),
+            final_distance_ci95: last.and_then(|(_, half)| half),
+        });
+        figure.series.extend(series);
+    }
+    if figure.series.is_empty() {
+        bail!("no run has an evaluation point yet, so there is nothing to draw");
+    }
+    if let Some(y) = before_acting {
+        figure.references.push(Reference::new("before acting", y));
+    }
+    wsc_plots::write_line_figure(&figure, &args.out)?;
+    let json = args.out.with_extension("json");
+    std::fs::write(&json, serde_json::to_string_pretty(&summary)? + "\n")
+        .with_context(|| format!("writing {}", json.display()))?;
+    for m in &summary.methods {
+        let at = match (m.final_distance_mean, m.env_steps) {
+            (Some(mean), Some(steps)) => {
+                let ci = m
+                    .final_distance_ci95
+                    .map_or(String::new(), |h| format!(" +- {h:.4} (95% CI)"));
+                format!("final goal distance {mean:.4}{ci} at {steps:.0} env steps")
+            }
+            _ => "no evaluation point shared by its runs".to_string(),
+        };
+        println!("{}: {} run(s), {at}", method_label(m.method), m.runs.len());
+    }
+    println!("wrote {} and {}", args.out.display(), json.display());
+    Ok(ExitCode::SUCCESS)
+}
