@@ -71,9 +71,20 @@ impl Progress {
                     epoch: a.epoch,
                     totals: a.eval,
                 };
-                self.latest.insert(r.id.clone(), now);
+                // Called between every two updates: the ids are copied only the first time.
+                match self.latest.get_mut(&r.id) {
+                    Some(latest) => *latest = now,
+                    None => {
+                        self.latest.insert(r.id.clone(), now);
+                    }
+                }
                 if let Some(d) = a.latent_distance_final {
-                    self.latent_distance.insert(r.id.clone(), d);
+                    match self.latent_distance.get_mut(&r.id) {
+                        Some(latest) => *latest = d,
+                        None => {
+                            self.latent_distance.insert(r.id.clone(), d);
+                        }
+                    }
                 }
             }
             RoleStats::Replay(replay) => {

@@ -180,9 +180,7 @@ fn serve_on(
         if shutdown.requested() {
             break Ok(());
         }
-        for seen in others.snapshot().values() {
-            progress.observe(&seen.record);
-        }
+        others.for_each(|record| progress.observe(record));
         if options.budget.is_some_and(|b| progress.env_steps >= b) {
             stop_reason = "env-step budget reached";
             break Ok(());

@@ -147,6 +147,15 @@ impl StatsWatcher {
         self.lock().clone()
     }
 
+    /// Calls `read` on every process's latest record in place, without copying them (the learner
+    /// reads them between every two updates). `read` runs under the watcher's lock, so it must not
+    /// block.
+    pub fn for_each(&self, mut read: impl FnMut(&StatsRecord)) {
+        for seen in self.lock().values() {
+            read(&seen.record);
+        }
+    }
+
     /// The latest record of `role`/`id` in any watched run.
     pub fn latest(&self, role: Role, id: &str) -> Option<StatsRecord> {
         self.lock()

@@ -60,8 +60,8 @@ fn fmt(v: Option<f64>, digits: usize) -> String {
     }
 }
 
-fn count(v: u64) -> Option<f64> {
-    Some(v as f64)
+fn int(v: Option<u64>) -> String {
+    v.map_or_else(|| "-".into(), |v| v.to_string())
 }
 
 /// One row's cells after the process columns.
@@ -77,17 +77,18 @@ struct Cells {
 }
 
 impl Cells {
+    /// A row without a record (a liveliness token only): a dash in every cell.
     fn empty() -> Self {
-        let dash = || "-".to_string();
+        let [rate, version, lag, limiter, loss, alpha, distance, bad] = ["-"; 8].map(String::from);
         Self {
-            rate: dash(),
-            version: dash(),
-            lag: dash(),
-            limiter: dash(),
-            loss: dash(),
-            alpha: dash(),
-            distance: dash(),
-            bad: dash(),
+            rate,
+            version,
+            lag,
+            limiter,
+            loss,
+            alpha,
+            distance,
+            bad,
         }
     }
 
@@ -95,13 +96,13 @@ impl Cells {
         match stats {
             RoleStats::Actor(a) => Cells {
                 rate: format!("{} steps", fmt(Some(a.env_steps_per_s), 1)),
-                version: fmt(a.policy_version.and_then(count), 0),
+                version: int(a.policy_version),
                 lag: match (learner_version, a.policy_version) {
-                    (Some(l), Some(v)) => fmt(count(l.saturating_sub(v)), 0),
+                    (Some(l), Some(v)) => l.saturating_sub(v).to_string(),
                     _ => "-".into(),
                 },
                 distance: fmt(a.last_eval_final_distance, 4),
-                bad: fmt(count(a.bad_messages), 0),
+                bad: a.bad_messages.to_string(),
                 ..Cells::empty()
             },
             RoleStats::Replay(r) => {
@@ -118,25 +119,25 @@ impl Cells {
                         fmt(r.inserts_per_s, 0),
                         fmt(r.samples_per_s, 0)
                     ),
-                    version: fmt(count(r.learner_version), 0),
+                    version: r.learner_version.to_string(),
                     lag: r
                         .policy_lag
                         .map_or("-".into(), |l| format!("{}..{}", l.min, l.max)),
                     limiter: format!("{limiter} ({} stored)", r.stored_transitions),
-                    bad: fmt(count(r.bad_messages), 0),
+                    bad: r.bad_messages.to_string(),
                     ..Cells::empty()
                 }
             }
             RoleStats::Learner(l) => Cells {
                 rate: format!("{} updates", fmt(l.updates_per_s, 1)),
-                version: fmt(count(l.policy_version), 0),
+                version: l.policy_version.to_string(),
                 loss: format!(
                     "q {} pi {}",
                     fmt(l.losses.map(|x| x.q1), 4),
                     fmt(l.losses.map(|x| x.policy), 3)
                 ),
                 alpha: fmt(Some(l.alpha), 4),
-                bad: fmt(count(l.bad_messages), 0),
+                bad: l.bad_messages.to_string(),
                 ..Cells::empty()
             },
         }
