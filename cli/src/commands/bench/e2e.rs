@@ -14,14 +14,22 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use wsc_config::sac::SacConfig;
 use wsc_config::RunConfig;
 use wsc_learner::config::LearnerOptions;
+use wsc_models::sac::Sac;
 use wsc_node::network::{Mode, NetworkArgs};
+use wsc_node::query::{ask, Answer};
 use wsc_node::shutdown::Shutdown;
 use wsc_node::stats::StatsWatcher;
+use wsc_proto::messages::{SampleReply, SampleRequest, TransitionBatch};
 use wsc_proto::stats::StatsRecord;
 use wsc_proto::topics::{Role, Topics};
+use wsc_proto::WireMessage;
 use wsc_replay::config::ReplayOptions;
+use zenoh::Session;
+
+use super::thread_cpu;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -199,6 +207,87 @@ struct Measured {
     updates_per_s: f64,
     env_steps: f64,
     updates: f64,
+    /// The learner's CPU per update in the loop (its update thread, the OpenMP workers it started, and
+    /// its prefetch thread that decodes the replies), and the same update alone (below).
+    learner_cpu_ms: f64,
+    standalone: Standalone,
+}
+
+/// Updates timed after the loop has stopped, on a batch the replay served in the loop.
+const STANDALONE_UPDATES: usize = 100;
+
+/// One update alone in this process, with the learner's batch, configuration and torch threads:
+/// decoding the reply, building the tensors and the SAC step, as `wsc bench sac` times it.
+struct Standalone {
+    cpu_ms: f64,
+    wall_ms: f64,
+}
+
+/// Times [`STANDALONE_UPDATES`] updates of a fresh learner on `reply` (an encoded batch) on a thread of
+/// its own, so that its OpenMP workers are counted by name like the learner's.
+fn standalone_update(reply: Vec<u8>, sac: SacConfig) -> anyhow::Result<Standalone> {
+    let thread = std::thread::Builder::new()
+        .name("standalone".into())
+        .spawn(move || -> anyhow::Result<Standalone> {
+            let decode = |bytes: &[u8]| -> anyhow::Result<TransitionBatch> {
+                match SampleReply::decode(bytes)? {
+                    SampleReply::Batch(b) => Ok(b),
+                    _ => bail!("the replay's answer is not a batch"),
+                }
+            };
+            let first = decode(&reply)?;
+            let inputs = i64::from(first.latent_dim + first.goal_dim);
+            let mut learner = Sac::new(inputs, i64::from(first.action_dim), sac, 0)?;
+            let mut update = || -> anyhow::Result<()> {
+                let batch = decode(&reply)?;
+                learner.update(&wsc_learner::batch::to_tensors(&batch))?;
+                Ok(())
+            };
+            for _ in 0..5 {
+                update()?;
+            }
+            let (cpu0, wall0) = (thread_cpu::cpu_time(&["standalone"])?, Instant::now());
+            for _ in 0..STANDALONE_UPDATES {
+                update()?;
+            }
+            let cpu = thread_cpu::cpu_time(&["standalone"])? - cpu0;
+            let per = |d: Duration| d.as_secs_f64() * 1000.0 / STANDALONE_UPDATES as f64;
+            Ok(Standalone {
+                cpu_ms: per(cpu),
+                wall_ms: per(wall0.elapsed()),
+            })
+        })
+        .context("starting the standalone update thread")?;
+    thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the standalone update panicked"))?
+}
+
+/// One batch from the replay, as the learner asks for it, still encoded.
+fn one_batch(session: &Session, topics: &Topics, run: &RunConfig) -> anyhow::Result<Vec<u8>> {
+    let request = SampleRequest {
+        batch_size: run.learner.batch_size,
+        kind: run.method,
+        with_images: false,
+        learner_version: 0,
+    };
+    for _ in 0..20 {
+        let answer = ask::<SampleReply>(
+            session,
+            &topics.sample(),
+            Some(request.encode()),
+            Duration::from_secs(10),
+        );
+        match answer {
+            Answer::Reply(reply @ SampleReply::Batch(_)) => return Ok(reply.encode()),
+            Answer::Reply(SampleReply::Refused { reason }) => {
+                bail!("the replay refused the benchmark's sample request: {reason}")
+            }
+            // The limiter may hold samples back for a moment while the actors catch up.
+            _ => std::thread::sleep(Duration::from_millis(250)),
+        }
+    }
+    bail!("the replay served no batch for the standalone update in 5 s of asking")
 }
 
 fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measured> {
@@ -234,7 +323,8 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     )?;
     super::loopback::wait_for_router(port)?;
     let session = NetworkArgs::client_of(&endpoint).open(Mode::Client)?;
-    let watcher = StatsWatcher::subscribe(&session, Some(&Topics::new(&run)?))?;
+    let topics = Topics::new(&run)?;
+    let watcher = StatsWatcher::subscribe(&session, Some(&topics))?;
 
     let run_config = RunConfig::load(Some(&args.config))?;
     let mut services = Services::new();
@@ -313,12 +403,16 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
             value(&watcher, Role::Learner, "learner", updates).context("no learner stats")?,
         ))
     };
+    const LEARNER_THREADS: [&str; 2] = ["learner", "prefetch"];
     let (i0, u0) = read()?;
+    let cpu0 = thread_cpu::cpu_time(&LEARNER_THREADS)?;
     eprintln!("{actors} actor(s): measuring for {:.0} s", args.seconds);
     std::thread::sleep(Duration::from_secs_f64(args.seconds));
     procs.check_alive(&logs)?;
     services.check_running(&logs)?;
     let (i1, u1) = read()?;
+    let learner_cpu = thread_cpu::cpu_time(&LEARNER_THREADS)? - cpu0;
+    let reply = one_batch(&session, &topics, &run_config)?;
     let rate = |(t0, v0): (f64, u64), (t1, v1): (f64, u64)| {
         if t1 > t0 {
             v1.saturating_sub(v0) as f64 / (t1 - t0)
@@ -332,11 +426,20 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     drop(services);
     drop(router);
     wsc_node::network::close(session);
+    eprintln!(
+        "{actors} actor(s): timing {STANDALONE_UPDATES} updates alone on a batch from the loop"
+    );
+    let standalone = standalone_update(reply, run_config.sac.clone())?;
+    let updates_per_s = rate(u0, u1);
     Ok(Measured {
         env_steps_per_s: rate(i0, i1),
-        updates_per_s: rate(u0, u1),
+        updates_per_s,
         env_steps: i1.1.saturating_sub(i0.1) as f64,
         updates: u1.1.saturating_sub(u0.1) as f64,
+        // Updates in the CPU window from the learner's own rate: the stats' clock and this one
+        // differ by at most a stats interval.
+        learner_cpu_ms: learner_cpu.as_secs_f64() * 1000.0 / (updates_per_s * args.seconds),
+        standalone,
     })
 }
 
@@ -385,8 +488,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         args.settle_s
     );
     println!(
-        "{:>6} {:>12} {:>12} {:>10} {:>10} {:>16}",
-        "actors", "env steps/s", "updates/s", "env steps", "updates", "env vs first row"
+        "{:>6} {:>12} {:>12} {:>10} {:>10} {:>16} {:>14} {:>14} {:>9}",
+        "actors",
+        "env steps/s",
+        "updates/s",
+        "env steps",
+        "updates",
+        "env vs first row",
+        "learner CPU ms",
+        "alone CPU ms",
+        "loop/alone"
     );
     let base = rows
         .first()
@@ -394,13 +505,26 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .unwrap_or(f64::NAN);
     for (n, m) in &rows {
         println!(
-            "{n:>6} {:>12.1} {:>12.1} {:>10.0} {:>10.0} {:>15.2}x",
+            "{n:>6} {:>12.1} {:>12.1} {:>10.0} {:>10.0} {:>15.2}x {:>14.1} {:>14.1} {:>8.2}x",
             m.env_steps_per_s,
             m.updates_per_s,
             m.env_steps,
             m.updates,
-            m.env_steps_per_s / base
+            m.env_steps_per_s / base,
+            m.learner_cpu_ms,
+            m.standalone.cpu_ms,
+            m.learner_cpu_ms / m.standalone.cpu_ms
         );
     }
+    println!(
+        "learner CPU ms: CPU per update of the learner's update thread, its OpenMP workers and its \
+         prefetch thread in the window; alone: the same update ({STANDALONE_UPDATES} of them, decode \
+         included) on a batch the replay served, after the loop stopped, with the same threads \
+         (wall-clock {})",
+        rows.iter()
+            .map(|(n, m)| format!("{:.1} ms with {n} actor(s)", m.standalone.wall_ms))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     Ok(ExitCode::SUCCESS)
 }

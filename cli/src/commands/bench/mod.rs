@@ -11,6 +11,7 @@ mod env;
 mod loopback;
 mod replay;
 mod sac;
+mod thread_cpu;
 mod vae;
 mod weights;
 
@@ -32,7 +33,7 @@ pub enum Bench {
     /// against the bare zenoh transfer of a message of the same size.
     Weights(weights::Args),
     /// Env steps/s and updates/s of the whole loop (router, replay, learner, N actors) for each
-    /// actor count.
+    /// actor count, and the learner's CPU per update in the loop against the same update alone.
     E2e(e2e::Args),
 }
 
