@@ -64,8 +64,27 @@ pub enum ConfigError {
         #[source]
         source: std::io::Error,
     },
-    #[error("run configuration {path}: {reason}")]
-    Invalid { path: PathBuf, reason: String },
+    #[error("run configuration {path}: {source}")]
+    Invalid {
+        path: PathBuf,
+        #[source]
+        source: InvalidRun,
+    },
+}
+
+/// What is wrong with a run file's text.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvalidRun {
+    /// Not TOML, an unknown section or key, or a value of the wrong type; toml's message names the
+    /// key and shows the line. Not a `source`: the message is already all of it.
+    #[error("{}", .0.to_string().trim_end())]
+    Toml(toml::de::Error),
+    #[error(transparent)]
+    Method(#[from] method::UnsupportedMethod),
+    #[error(transparent)]
+    Sac(#[from] sac::InvalidSac),
+    #[error(transparent)]
+    Learner(#[from] learner::LearnerConfigError),
 }
 
 impl RunConfig {
@@ -78,19 +97,18 @@ impl RunConfig {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::parse(&text).map_err(|reason| ConfigError::Invalid {
+        Self::parse(&text).map_err(|source| ConfigError::Invalid {
             path: path.to_path_buf(),
-            reason,
+            source,
         })
     }
 
-    /// Parses and checks a run file's text; the error says what is wrong and where.
-    fn parse(text: &str) -> Result<Self, String> {
-        let config: RunConfig =
-            toml::from_str(text).map_err(|e| e.to_string().trim().to_owned())?;
-        method::check(config.method).map_err(|e| e.to_string())?;
-        config.sac.validate().map_err(|e| e.to_string())?;
-        config.learner.validate().map_err(|e| e.to_string())?;
+    /// Parses and checks a run file's text.
+    pub fn parse(text: &str) -> Result<Self, InvalidRun> {
+        let config: RunConfig = toml::from_str(text).map_err(InvalidRun::Toml)?;
+        method::check(config.method)?;
+        config.sac.validate()?;
+        config.learner.validate()?;
         Ok(config)
     }
 
