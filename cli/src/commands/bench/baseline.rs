@@ -24,12 +24,25 @@ pub fn torch_baseline(
     script_text: &str,
     args: &[String],
 ) -> anyhow::Result<f64> {
+    figure(
+        &embedded_baseline(python, file, script_text, args)?,
+        "ms_per_iter",
+    )
+}
+
+/// Runs a baseline script embedded in the binary and returns the JSON line it printed last.
+pub fn embedded_baseline(
+    python: Option<PathBuf>,
+    file: &str,
+    script_text: &str,
+    args: &[String],
+) -> anyhow::Result<serde_json::Value> {
     let python = python_interpreter(python)?;
     let scratch = tempfile_dir()?;
     let script = scratch.join(file);
     let result = std::fs::write(&script, script_text)
         .with_context(|| format!("writing {}", script.display()))
-        .and_then(|()| run_baseline(&python, &script, args, "ms_per_iter"));
+        .and_then(|()| baseline_report(&python, &script, args));
     let _ = std::fs::remove_dir_all(&scratch);
     result
 }
@@ -41,6 +54,22 @@ pub fn run_baseline(
     args: &[String],
     key: &str,
 ) -> anyhow::Result<f64> {
+    figure(&baseline_report(python, script, args)?, key)
+}
+
+/// `key` of a baseline's report, as a number.
+pub fn figure(report: &serde_json::Value, key: &str) -> anyhow::Result<f64> {
+    report[key]
+        .as_f64()
+        .with_context(|| format!("the baseline's report has no {key}"))
+}
+
+/// Runs a baseline script and returns the JSON line it prints last.
+fn baseline_report(
+    python: &Path,
+    script: &Path,
+    args: &[String],
+) -> anyhow::Result<serde_json::Value> {
     let output = Command::new(python)
         .arg(script)
         .args(args)
@@ -56,11 +85,7 @@ pub fn run_baseline(
     }
     let stdout = String::from_utf8_lossy(&output.stdout);
     let line = stdout.lines().last().unwrap_or_default();
-    let report: serde_json::Value = serde_json::from_str(line)
-        .with_context(|| format!("reading the baseline's report {line:?}"))?;
-    report[key]
-        .as_f64()
-        .with_context(|| format!("the baseline's report has no {key}"))
+    serde_json::from_str(line).with_context(|| format!("reading the baseline's report {line:?}"))
 }
 
 /// `--python`, else `$WSC_PYTHON`, else the venv that deploy/setup creates in the cache.

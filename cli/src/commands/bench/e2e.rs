@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use wsc_config::sac::SacConfig;
 use wsc_config::RunConfig;
+use wsc_envs::Task;
 use wsc_learner::config::LearnerOptions;
 use wsc_models::sac::Sac;
 use wsc_node::network::{Mode, NetworkArgs};
@@ -29,6 +30,7 @@ use wsc_proto::WireMessage;
 use wsc_replay::config::ReplayOptions;
 use zenoh::Session;
 
+use super::baseline::{embedded_baseline, figure, tempfile_dir, BaselineArgs};
 use super::thread_cpu;
 
 #[derive(Debug, clap::Args)]
@@ -54,6 +56,81 @@ pub struct Args {
     /// Where each configuration's state and logs go (`<out>/actors-N/`); replaced on each run.
     #[arg(long, value_name = "DIR", default_value = "runs/bench-e2e")]
     out: PathBuf,
+    /// The baseline: the same loop as one PyTorch process (`bench/e2e_loop.py`), timed with the same
+    /// warm-up, settling time and window after wsc's rows.
+    #[command(flatten)]
+    baseline: BaselineArgs,
+}
+
+const PEER_SCRIPT: &str = include_str!("../../../../bench/e2e_loop.py");
+
+/// The single-process PyTorch loop's rates.
+struct Peer {
+    env_steps_per_s: f64,
+    updates_per_s: f64,
+    threads: f64,
+}
+
+/// Runs `bench/e2e_loop.py` with this run's task, batch, update-to-data ratio, warm-up and relabelling,
+/// torch on every core (what its users run).
+fn run_peer(args: &Args, run: &RunConfig) -> anyhow::Result<Peer> {
+    let task = Task::by_name(&args.task)?;
+    let scratch = tempfile_dir()?;
+    let mut script_args = super::env::scene_baseline_args(&scratch, task)?;
+    let limiter = &run.replay.limiter;
+    let updates_per_step = limiter.samples_per_insert / f64::from(run.learner.batch_size);
+    if updates_per_step.fract() != 0.0 || updates_per_step < 1.0 {
+        bail!(
+            "the PyTorch loop does whole updates per env step, but samples_per_insert / batch_size is \
+             {updates_per_step}"
+        );
+    }
+    let interest: Vec<String> = task.interest().iter().map(usize::to_string).collect();
+    let prior = run
+        .replay
+        .relabel
+        .prior_goal_fraction
+        .unwrap_or_else(|| task.goal_fraction());
+    script_args.extend([
+        "--horizon".to_string(),
+        task.horizon().to_string(),
+        "--factors".into(),
+        task.factors().len().to_string(),
+        "--interest".into(),
+        interest.join(","),
+        "--capacity".into(),
+        run.replay.capacity.to_string(),
+        "--warmup".into(),
+        limiter.min_size.to_string(),
+        "--updates-per-step".into(),
+        (updates_per_step as u64).to_string(),
+        "--batch".into(),
+        run.learner.batch_size.to_string(),
+        "--rollout-fraction".into(),
+        run.replay.relabel.rollout_goal_fraction.to_string(),
+        "--prior-fraction".into(),
+        prior.to_string(),
+        "--settle-s".into(),
+        args.settle_s.to_string(),
+        "--seconds".into(),
+        args.seconds.to_string(),
+    ]);
+    eprintln!(
+        "the single-process PyTorch loop (bench/e2e_loop.py): warming up, then {:.0} s settling and \
+         {:.0} s measuring",
+        args.settle_s, args.seconds
+    );
+    let report = embedded_baseline(
+        args.baseline.python.clone(),
+        "e2e_loop.py",
+        PEER_SCRIPT,
+        &script_args,
+    )?;
+    Ok(Peer {
+        env_steps_per_s: figure(&report, "env_steps_per_s")?,
+        updates_per_s: figure(&report, "updates_per_s")?,
+        threads: figure(&report, "threads")?,
+    })
 }
 
 /// The processes of one configuration; dropping it stops them (SIGTERM, then SIGKILL after 20 s).
@@ -474,10 +551,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             bin.join("wsc-actor").display()
         );
     }
+    let run_config = RunConfig::load(Some(&args.config))?;
     let mut rows = Vec::new();
     for &n in &args.actors {
         rows.push((n, measure_one(&args, n, bin)?));
     }
+    let peer = if args.baseline.skip {
+        None
+    } else {
+        Some(run_peer(&args, &run_config)?)
+    };
     println!(
         "end to end: router + replay + learner + N actor processes ({}), {} config {}, {:.0} s window \
          after warm-up and {:.0} s settling",
@@ -494,27 +577,33 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "updates/s",
         "env steps",
         "updates",
-        "env vs first row",
+        "vs PyTorch loop",
         "learner CPU ms",
         "alone CPU ms",
         "loop/alone"
     );
-    let base = rows
-        .first()
-        .map(|(_, m)| m.env_steps_per_s)
-        .unwrap_or(f64::NAN);
     for (n, m) in &rows {
+        let versus = peer.as_ref().map_or("-".to_string(), |p| {
+            format!("{:.2}x", m.env_steps_per_s / p.env_steps_per_s)
+        });
         println!(
-            "{n:>6} {:>12.1} {:>12.1} {:>10.0} {:>10.0} {:>15.2}x {:>14.1} {:>14.1} {:>8.2}x",
+            "{n:>6} {:>12.1} {:>12.1} {:>10.0} {:>10.0} {versus:>16} {:>14.1} {:>14.1} {:>8.2}x",
             m.env_steps_per_s,
             m.updates_per_s,
             m.env_steps,
             m.updates,
-            m.env_steps_per_s / base,
             m.learner_cpu_ms,
             m.standalone.cpu_ms,
             m.learner_cpu_ms / m.standalone.cpu_ms
         );
+    }
+    match &peer {
+        Some(p) => println!(
+            "the same loop as one PyTorch process (bench/e2e_loop.py, {} torch threads): {:.1} env \
+             steps/s, {:.1} updates/s; \"vs PyTorch loop\" is wsc's env steps/s over this loop's",
+            p.threads, p.env_steps_per_s, p.updates_per_s
+        ),
+        None => println!("the PyTorch loop was skipped (--no-baseline)"),
     }
     println!(
         "learner CPU ms: CPU per update of the learner's update thread, its OpenMP workers and its \

@@ -128,6 +128,34 @@ fn env_baseline_args(
     actions: &[f32],
     steps: usize,
 ) -> anyhow::Result<Vec<String>> {
+    let path = scratch.join(format!("{}.actions.f32", task.name));
+    std::fs::write(
+        &path,
+        actions
+            .iter()
+            .flat_map(|a| a.to_le_bytes())
+            .collect::<Vec<u8>>(),
+    )
+    .with_context(|| format!("writing {}", path.display()))?;
+    let mut args = scene_baseline_args(scratch, task)?;
+    args.extend([
+        "--steps".to_string(),
+        steps.to_string(),
+        "--actions".into(),
+        path.to_string_lossy().into_owned(),
+        "--warmup".into(),
+        WARMUP_STEPS.to_string(),
+    ]);
+    Ok(args)
+}
+
+/// Writes `task`'s MJCF and start state (the Rust env's after `reset(0)`) into `scratch`, and returns
+/// the arguments with which a baseline script steps the same scene as the Rust env does: the files,
+/// the substeps, the action scale, the mocap axis of each action entry and the hand's box.
+pub(super) fn scene_baseline_args(
+    scratch: &Path,
+    task: &'static Task,
+) -> anyhow::Result<Vec<String>> {
     let write = |name: String, bytes: Vec<u8>| -> anyhow::Result<String> {
         let path = scratch.join(name);
         std::fs::write(&path, bytes).with_context(|| format!("writing {}", path.display()))?;
@@ -138,10 +166,6 @@ fn env_baseline_args(
     env.reset(0)?;
     let state = serde_json::to_vec(&env.physics_state()).context("encoding the start state")?;
     let state = write(format!("{}.state.json", task.name), state)?;
-    let actions = write(
-        format!("{}.actions.f32", task.name),
-        actions.iter().flat_map(|a| a.to_le_bytes()).collect(),
-    )?;
     let (bx, by, bz) = scene::hand_box(task);
     let axes = match task.family {
         Family::Push { .. } => "xy",
@@ -151,14 +175,8 @@ fn env_baseline_args(
     let mut args: Vec<String> = [
         "--xml",
         &xml,
-        "--steps",
-        &steps.to_string(),
-        "--actions",
-        &actions,
         "--state",
         &state,
-        "--warmup",
-        &WARMUP_STEPS.to_string(),
         "--substeps",
         &task.substeps().to_string(),
         "--scale",
