@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -13,6 +14,9 @@ use wsc_models::disentangle::{
 use wsc_models::rank_pairing::RankPairingConfig;
 
 use wsc_plots::{ImageGrid, LegendCorner, LineFigure, Reference, RgbView, Series, Tile};
+
+/// How often progress is logged when there is no terminal to draw the bar on.
+const PROGRESS_LOG_EVERY: Duration = Duration::from_secs(30);
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -141,6 +145,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Vec::new()
     };
     let names = train.factor_names.clone();
+    // When and at which iteration progress was last logged (a resumed run starts past 0).
+    let mut logged: Option<(Instant, u64)> = None;
     let result = disentangle::train(
         &config,
         ImagesWithFactors {
@@ -166,6 +172,28 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                         "D {:.3} E {:.3} G {:.3}",
                         losses.discriminator, losses.encoder, losses.generator
                     ));
+                }
+                // Without a terminal (compose's log, CI, nohup) the bar is hidden, and evaluations
+                // may be minutes apart, so progress goes to the log instead.
+                let (since, from) = *logged.get_or_insert((Instant::now(), iteration));
+                if bar.is_hidden() && since.elapsed() >= PROGRESS_LOG_EVERY {
+                    let rate =
+                        iteration.saturating_sub(from) as f64 / since.elapsed().as_secs_f64();
+                    let left_s = args.iters.saturating_sub(iteration) as f64 / rate;
+                    let left = if left_s < 120.0 {
+                        format!("{left_s:.0} s")
+                    } else {
+                        format!("{:.0} min", left_s / 60.0)
+                    };
+                    tracing::info!(
+                        "iteration {iteration} of {} ({rate:.2} it/s, about {left} left): \
+                         D {:.3} E {:.3} G {:.3}",
+                        args.iters,
+                        losses.discriminator,
+                        losses.encoder,
+                        losses.generator
+                    );
+                    logged = Some((Instant::now(), iteration));
                 }
             }
             Event::Evaluated(r) => {
