@@ -23,7 +23,7 @@ use wsc_node::network::{Mode, NetworkArgs};
 use wsc_node::query::{ask, Answer};
 use wsc_node::shutdown::Shutdown;
 use wsc_node::stats::StatsWatcher;
-use wsc_proto::messages::{SampleReply, SampleRequest, TransitionBatch};
+use wsc_proto::messages::{SampleReply, SampleRequest};
 use wsc_proto::stats::StatsRecord;
 use wsc_proto::topics::{Role, Topics};
 use wsc_proto::WireMessage;
@@ -31,6 +31,7 @@ use wsc_replay::config::ReplayOptions;
 use zenoh::Session;
 
 use super::baseline::{embedded_baseline, figure, tempfile_dir, BaselineArgs};
+use super::sac::{decode_batch, WARMUP};
 use super::thread_cpu;
 
 #[derive(Debug, clap::Args)]
@@ -306,21 +307,15 @@ fn standalone_update(reply: Vec<u8>, sac: SacConfig) -> anyhow::Result<Standalon
     let thread = std::thread::Builder::new()
         .name("standalone".into())
         .spawn(move || -> anyhow::Result<Standalone> {
-            let decode = |bytes: &[u8]| -> anyhow::Result<TransitionBatch> {
-                match SampleReply::decode(bytes)? {
-                    SampleReply::Batch(b) => Ok(b),
-                    _ => bail!("the replay's answer is not a batch"),
-                }
-            };
-            let first = decode(&reply)?;
+            let first = decode_batch(&reply)?;
             let inputs = i64::from(first.latent_dim + first.goal_dim);
             let mut learner = Sac::new(inputs, i64::from(first.action_dim), sac, 0)?;
             let mut update = || -> anyhow::Result<()> {
-                let batch = decode(&reply)?;
+                let batch = decode_batch(&reply)?;
                 learner.update(&wsc_learner::batch::to_tensors(&batch))?;
                 Ok(())
             };
-            for _ in 0..5 {
+            for _ in 0..WARMUP {
                 update()?;
             }
             let (cpu0, wall0) = (thread_cpu::cpu_time(&["standalone"])?, Instant::now());
@@ -367,7 +362,12 @@ fn one_batch(session: &Session, topics: &Topics, run: &RunConfig) -> anyhow::Res
     bail!("the replay served no batch for the standalone update in 5 s of asking")
 }
 
-fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measured> {
+fn measure_one(
+    args: &Args,
+    run_config: &RunConfig,
+    actors: usize,
+    bin: &Path,
+) -> anyhow::Result<Measured> {
     let root = args.out.join(format!("actors-{actors}"));
     let _ = std::fs::remove_dir_all(&root);
     let logs = root.join("logs");
@@ -403,7 +403,6 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     let topics = Topics::new(&run)?;
     let watcher = StatsWatcher::subscribe(&session, Some(&topics))?;
 
-    let run_config = RunConfig::load(Some(&args.config))?;
     let mut services = Services::new();
     let network = NetworkArgs::client_of(&endpoint);
     let replay = ReplayOptions {
@@ -489,7 +488,7 @@ fn measure_one(args: &Args, actors: usize, bin: &Path) -> anyhow::Result<Measure
     services.check_running(&logs)?;
     let (i1, u1) = read()?;
     let learner_cpu = thread_cpu::cpu_time(&LEARNER_THREADS)? - cpu0;
-    let reply = one_batch(&session, &topics, &run_config)?;
+    let reply = one_batch(&session, &topics, run_config)?;
     let rate = |(t0, v0): (f64, u64), (t1, v1): (f64, u64)| {
         if t1 > t0 {
             v1.saturating_sub(v0) as f64 / (t1 - t0)
@@ -537,12 +536,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             );
         }
     }
-    if !args.config.exists() {
-        bail!(
-            "cannot read the run configuration {}",
-            args.config.display()
-        );
-    }
+    let run_config = RunConfig::load(Some(&args.config))?;
     let exe = std::env::current_exe().context("locating the wsc binary")?;
     let bin = exe.parent().context("the wsc binary has no folder")?;
     if !bin.join("wsc-actor").exists() {
@@ -551,10 +545,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             bin.join("wsc-actor").display()
         );
     }
-    let run_config = RunConfig::load(Some(&args.config))?;
     let mut rows = Vec::new();
     for &n in &args.actors {
-        rows.push((n, measure_one(&args, n, bin)?));
+        rows.push((n, measure_one(&args, &run_config, n, bin)?));
     }
     let peer = if args.baseline.skip {
         None

@@ -17,7 +17,8 @@ use wsc_proto::WireMessage;
 use super::baseline::{median, torch_baseline, BaselineArgs};
 
 const SCRIPT: &str = include_str!("../../../../bench/sac_update.py");
-const WARMUP: usize = 5;
+/// Untimed updates before the timed ones.
+pub(super) const WARMUP: usize = 5;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -64,6 +65,14 @@ fn reply(n: usize) -> Vec<u8> {
     .encode()
 }
 
+/// An encoded sample reply as the learner decodes it; anything but a batch is an error.
+pub(super) fn decode_batch(bytes: &[u8]) -> anyhow::Result<TransitionBatch> {
+    match SampleReply::decode(bytes)? {
+        SampleReply::Batch(b) => Ok(b),
+        _ => bail!("the sample reply is not a batch"),
+    }
+}
+
 /// Times `updates` updates of wsc's learner in `precision`: ms per update, of which fetching, updating.
 fn time_wsc(bytes: &[u8], precision: Precision, updates: usize) -> anyhow::Result<[f64; 3]> {
     let config = SacConfig {
@@ -74,10 +83,7 @@ fn time_wsc(bytes: &[u8], precision: Precision, updates: usize) -> anyhow::Resul
     // Returns the seconds spent fetching (decode + tensors) and updating.
     let mut update = || -> anyhow::Result<(f64, f64)> {
         let start = Instant::now();
-        let SampleReply::Batch(b) = SampleReply::decode(bytes)? else {
-            bail!("the benchmark reply is a batch");
-        };
-        let tensors = wsc_learner::batch::to_tensors(&b);
+        let tensors = wsc_learner::batch::to_tensors(&decode_batch(bytes)?);
         let fetched = Instant::now();
         sac.update(&tensors)?;
         Ok((
