@@ -56,9 +56,39 @@ __attribute__((target("avx512f"))) void update_avx512(float* p, const float* g, 
   update_scalar(p + i, g + i, m + i, u + i, n - i, k);
 }
 
-bool has_avx512f() {
-  static const bool has = __builtin_cpu_supports("avx512f") && !avx512_capped_by_environment();
-  return has;
+// The same pass eight values at a time, for CPUs with AVX2 and FMA but no AVX-512 (AMD Zen, older Xeons):
+// without it they ran the scalar loop, which the baseline x86-64 target compiles to 4-wide SSE.
+__attribute__((target("avx2,fma"))) void update_avx2(float* p, const float* g, float* m, float* u, int64_t n,
+                                                    const Coefficients& k) {
+  const __m256 w = _mm256_set1_ps(k.first_weight), b2 = _mm256_set1_ps(k.beta2);
+  const __m256 scale = _mm256_set1_ps(k.root_scale), eps = _mm256_set1_ps(k.eps_scaled);
+  int64_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256 gv = _mm256_loadu_ps(g + i);
+    const __m256 mv = _mm256_fmadd_ps(w, _mm256_sub_ps(gv, _mm256_loadu_ps(m + i)), _mm256_loadu_ps(m + i));
+    const __m256 uv = _mm256_fmadd_ps(gv, gv, _mm256_mul_ps(b2, _mm256_loadu_ps(u + i)));
+    const __m256 d = _mm256_fmadd_ps(_mm256_sqrt_ps(uv), scale, eps);
+    _mm256_storeu_ps(m + i, mv);
+    _mm256_storeu_ps(u + i, uv);
+    _mm256_storeu_ps(p + i, _mm256_add_ps(_mm256_loadu_ps(p + i), _mm256_div_ps(mv, d)));
+  }
+  update_scalar(p + i, g + i, m + i, u + i, n - i, k);
+}
+
+enum class Path { kScalar, kAvx2, kAvx512 };
+
+// The widest vector path this CPU has and the environment allows (isa.h).
+Path vector_path() {
+  static const Path path = [] {
+    if (__builtin_cpu_supports("avx512f") && !avx512_capped_by_environment()) {
+      return Path::kAvx512;
+    }
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && !avx2_capped_by_environment()) {
+      return Path::kAvx2;
+    }
+    return Path::kScalar;
+  }();
+  return path;
 }
 
 void adam_update(const at::Tensor& p, const at::Tensor& grad, const at::Tensor& m, const at::Tensor& u,
@@ -82,7 +112,7 @@ void adam_update(const at::Tensor& p, const at::Tensor& grad, const at::Tensor& 
   const float* gp = g.data_ptr<float>();
   float* mp = m.data_ptr<float>();
   float* up = u.data_ptr<float>();
-  const bool simd = has_avx512f();
+  const Path path = vector_path();
   // Whole 16-value blocks over the threads and the tail after them, so that which values take the vector
   // path does not depend on the number of threads (it is the same arithmetic only where the compiler
   // contracts the scalar loop into the same fused multiply-adds).
@@ -90,10 +120,16 @@ void adam_update(const at::Tensor& p, const at::Tensor& grad, const at::Tensor& 
   const int64_t blocks = p.numel() / kBlock;
   at::parallel_for(0, blocks, 1024, [&](int64_t begin, int64_t end) {
     const int64_t at = begin * kBlock, n = (end - begin) * kBlock;
-    if (simd) {
-      update_avx512(pp + at, gp + at, mp + at, up + at, n, k);
-    } else {
-      update_scalar(pp + at, gp + at, mp + at, up + at, n, k);
+    switch (path) {
+      case Path::kAvx512:
+        update_avx512(pp + at, gp + at, mp + at, up + at, n, k);
+        break;
+      case Path::kAvx2:
+        update_avx2(pp + at, gp + at, mp + at, up + at, n, k);
+        break;
+      case Path::kScalar:
+        update_scalar(pp + at, gp + at, mp + at, up + at, n, k);
+        break;
     }
   });
   const int64_t done = blocks * kBlock;
@@ -120,4 +156,18 @@ extern "C" char* wsc_adam_update(const at::Tensor* p, const at::Tensor* grad, co
   } catch (const std::exception& e) {
     return strdup(e.what());
   }
+}
+
+// The vector path the update takes on this CPU ("avx512", "avx2" or "scalar"), for the line every
+// benchmark prints; a static string, not to be freed.
+extern "C" const char* wsc_adam_vector_path() {
+  switch (vector_path()) {
+    case Path::kAvx512:
+      return "avx512";
+    case Path::kAvx2:
+      return "avx2";
+    case Path::kScalar:
+      break;
+  }
+  return "scalar";
 }

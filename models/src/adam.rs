@@ -21,6 +21,15 @@ extern "C" {
         root_scale: f64,
         eps_scaled: f64,
     ) -> *mut c_char;
+    fn wsc_adam_vector_path() -> *const c_char;
+}
+
+/// The vector instructions the update kernel uses on this CPU: `avx512`, `avx2` or `scalar`, chosen
+/// at run time (and capped by `ATEN_CPU_CAPABILITY`).
+pub fn vector_path() -> &'static str {
+    // SAFETY: the kernel returns a pointer to one of its static, NUL-terminated strings.
+    let path = unsafe { std::ffi::CStr::from_ptr(wsc_adam_vector_path()) };
+    path.to_str().unwrap_or("unknown")
 }
 
 /// Adam (Kingma and Ba 2015) over every trainable variable of one VarStore. It takes over the
@@ -300,6 +309,26 @@ pub fn flatten(params: &mut [(String, Tensor)]) -> Tensor {
 mod tests {
     use super::*;
     use tch::{nn, Device, Kind};
+
+    #[test]
+    fn the_kernel_takes_the_widest_path_the_cpu_and_the_cap_allow() {
+        // What the quadratic test below checks the arithmetic of: `.ci/run` runs it once as the CPU
+        // is and once capped to AVX2, so on an AVX-512 machine both vector paths are tested.
+        let cap = std::env::var("ATEN_CPU_CAPABILITY")
+            .unwrap_or_default()
+            .to_lowercase();
+        let want = if is_x86_feature_detected!("avx512f") && cap != "avx2" && cap != "default" {
+            "avx512"
+        } else if is_x86_feature_detected!("avx2")
+            && is_x86_feature_detected!("fma")
+            && cap != "default"
+        {
+            "avx2"
+        } else {
+            "scalar"
+        };
+        assert_eq!(vector_path(), want, "ATEN_CPU_CAPABILITY={cap:?}");
+    }
 
     #[test]
     fn minimises_a_quadratic_and_matches_torch_adam() {

@@ -88,12 +88,14 @@ pub fn model_name() -> String {
         .unwrap_or_else(|| "unknown CPU".to_owned())
 }
 
-/// One line naming the CPU and its bf16 support, printed beside every benchmark figure.
+/// One line naming the CPU, its bf16 support and the vector paths the kernels took, printed beside every
+/// benchmark figure.
 pub fn summary() -> String {
     format!(
-        "CPU: {}; {}",
+        "CPU: {}; {}; wsc's Adam kernel: {}",
         model_name(),
-        Bf16Support::of_this_cpu().describe()
+        Bf16Support::of_this_cpu().describe(),
+        crate::adam::vector_path()
     )
 }
 
