@@ -108,7 +108,12 @@ impl GoalImages {
         }
         Ok(Self {
             images: d.images,
-            factors: d.factors,
+            factors: d.factors.with_context(|| {
+                format!(
+                    "{} has no true factor values (imported images): goals need them",
+                    path.display()
+                )
+            })?,
             k,
         })
     }

@@ -30,6 +30,7 @@ fn main() -> anyhow::Result<()> {
             RankLabels {
                 pairs: &d.pairs,
                 labels: &d.labels,
+                known: d.label_mask.as_deref(),
                 labelled: &d.labelled,
             },
         )

@@ -445,13 +445,17 @@ pub fn write_atomically(
 pub struct WeakDataset {
     /// M x 48 x 48 x 3 RGB.
     pub images: Vec<u8>,
-    /// M x K, raw units.
-    pub factors: Vec<f32>,
+    /// M x K, raw units; `None` for a user's own images, whose true factor values nobody knows.
+    pub factors: Option<Vec<f32>>,
     pub factor_names: Vec<String>,
     /// Image index pairs (s1, s2).
     pub pairs: Vec<[usize; 2]>,
-    /// N x K, 0 or 1; meaningful only where `labelled`.
+    /// N x K, 0 or 1; meaningful only where `labelled` (and `label_mask`, when there is one).
     pub labels: Vec<u8>,
+    /// N x K: whether the label is known. False where a person answered "Same" or "Can't tell", which
+    /// the rank-pairing loss takes as neither order (see `wsc_models::disentangle::LabelledPairs`).
+    /// `None`: every label of a labelled factor is known.
+    pub label_mask: Option<Vec<bool>>,
     pub labelled: Vec<bool>,
     pub interest: Vec<usize>,
 }
@@ -473,7 +477,8 @@ impl WeakDataset {
 
 /// Reads and checks a dataset file. Every problem is reported with the array it concerns and what was
 /// expected, so a user converting their own data knows what to fix. `factor_names` is optional (names
-/// default to `f0`, `f1`, ...); every other array of the format is required.
+/// default to `f0`, `f1`, ...), as are `factors` (absent for imported images) and `label_mask`; every
+/// other array of the format is required.
 pub fn load(path: &Path) -> Result<WeakDataset, EnvError> {
     use crate::npz::{read_npz, NpyData};
     let bad = |what: String| EnvError::Dataset(format!("{}: {what}", path.display()));
@@ -505,40 +510,47 @@ pub fn load(path: &Path) -> Result<WeakDataset, EnvError> {
         return Err(images_error);
     }
 
-    let factors = take("factors")?;
-    let factors_error = shape_error(
-        "factors",
-        &format!("float32 ({m}, K) to match images"),
-        &factors,
-    );
-    let factors_shape_ok =
-        factors.shape.len() == 2 && factors.shape[0] == m && factors.shape[1] > 0;
-    let k = factors.shape.get(1).copied().unwrap_or(0);
-    let NpyData::F32(factor_values) = factors.data else {
-        return Err(factors_error);
-    };
-    if !factors_shape_ok {
-        return Err(factors_error);
-    }
-    if let Some(i) = factor_values.iter().position(|v| !v.is_finite()) {
-        return Err(bad(format!(
-            "array factors holds {} at image {}, factor {}",
-            factor_values[i],
-            i / k,
-            i % k
-        )));
-    }
-
+    // K comes from `labelled`, which every dataset has; `factors`, when present, must agree with it.
     let labelled = take("labelled")?;
-    let labelled_flags = match &labelled.data {
-        NpyData::Bool(b) if labelled.shape == [k] => b.clone(),
+    let k = match &labelled.data {
+        NpyData::Bool(_) if labelled.shape.len() == 1 && labelled.shape[0] > 0 => labelled.shape[0],
         _ => {
             return Err(shape_error(
                 "labelled",
-                &format!("bool ({k},), one flag per factor"),
+                "bool (K,), one flag per factor",
                 &labelled,
             ))
         }
+    };
+    let factor_values = match take("factors").ok() {
+        None => None,
+        Some(factors) => {
+            let factors_error = shape_error(
+                "factors",
+                &format!("float32 ({m}, {k}) to match images and labelled"),
+                &factors,
+            );
+            let factors_shape_ok = factors.shape == [m, k];
+            let NpyData::F32(values) = factors.data else {
+                return Err(factors_error);
+            };
+            if !factors_shape_ok {
+                return Err(factors_error);
+            }
+            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+                return Err(bad(format!(
+                    "array factors holds {} at image {}, factor {}",
+                    values[i],
+                    i / k,
+                    i % k
+                )));
+            }
+            Some(values)
+        }
+    };
+
+    let NpyData::Bool(labelled_flags) = labelled.data else {
+        unreachable!("the dtype was checked above")
     };
 
     let pairs = take("pairs")?;
@@ -582,6 +594,19 @@ pub fn load(path: &Path) -> Result<WeakDataset, EnvError> {
         )));
     }
 
+    let label_mask = match take("label_mask").ok() {
+        None => None,
+        Some(a) => match a.data {
+            NpyData::Bool(mask) if a.shape == [n, k] => Some(mask),
+            _ => {
+                return Err(bad(format!(
+                    "array label_mask should be bool ({n}, {k}) like labels, found {:?}",
+                    a.shape
+                )))
+            }
+        },
+    };
+
     let interest = take("interest")?;
     let interest_indices = match &interest.data {
         NpyData::I64(v) if interest.shape.len() == 1 && !v.is_empty() => v
@@ -617,6 +642,7 @@ pub fn load(path: &Path) -> Result<WeakDataset, EnvError> {
         factor_names,
         pairs: pair_list,
         labels: label_values,
+        label_mask,
         labelled: labelled_flags,
         interest: interest_indices,
     })

@@ -27,11 +27,13 @@ fn a_generated_dataset_loads_with_consistent_labels() {
     assert_eq!((d.len(), d.factor_count(), d.pairs.len()), (10, 6, 40));
     assert_eq!(d.interest, vec![2, 3]);
     assert_eq!(d.factor_names[2], "obj1_x");
+    assert_eq!(d.label_mask, None, "simulator labels are all known");
+    let factors = d.factors.as_deref().expect("a generated dataset has true factors");
     for (i, [a, b]) in d.pairs.iter().enumerate() {
         for k in 0..6 {
             assert_eq!(
                 d.labels[i * 6 + k],
-                u8::from(d.factors[a * 6 + k] < d.factors[b * 6 + k])
+                u8::from(factors[a * 6 + k] < factors[b * 6 + k])
             );
         }
     }
@@ -77,7 +79,7 @@ fn overlapping_pucks_are_in_the_training_set_only() {
         let d = dataset::load(path).unwrap();
         (0..d.len())
             .map(|i| {
-                let f = &d.factors[i * 8..(i + 1) * 8];
+                let f = &d.factors.as_deref().unwrap()[i * 8..(i + 1) * 8];
                 let gap = |a: usize, b: usize| {
                     (f[2 + 2 * a] - f[2 + 2 * b]).hypot(f[3 + 2 * a] - f[3 + 2 * b])
                 };
@@ -178,4 +180,41 @@ fn damaged_datasets_are_refused_naming_the_array() {
         );
     });
     assert!(err.contains("interest"), "{err}");
+}
+
+#[test]
+fn factors_and_the_label_mask_are_optional_and_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = generated(dir.path());
+    let mut arrays = read_npz(std::fs::File::open(&path).unwrap()).unwrap();
+    arrays.remove("factors");
+    let mut mask = vec![true; 40 * 6];
+    mask[7] = false;
+    arrays.insert(
+        "label_mask".into(),
+        NpyArray::new(vec![40, 6], NpyData::Bool(mask.clone())),
+    );
+    let list: Vec<(&str, NpyArray)> = arrays
+        .iter()
+        .map(|(k, v)| (k.as_str(), v.clone()))
+        .collect();
+    let imported = path.with_file_name("imported.npz");
+    write_npz(std::fs::File::create(&imported).unwrap(), &list).unwrap();
+    let d = dataset::load(&imported).unwrap();
+    assert_eq!((d.factors, d.label_mask), (None, Some(mask)));
+
+    let err = damaged(&path, |a| {
+        a.insert(
+            "label_mask".into(),
+            NpyArray::new(vec![40, 5], NpyData::Bool(vec![true; 200])),
+        );
+    });
+    assert!(err.contains("label_mask should be bool (40, 6)"), "{err}");
+    let err = damaged(&path, |a| {
+        a.insert(
+            "factors".into(),
+            NpyArray::new(vec![10, 5], NpyData::F32(vec![0.0; 50])),
+        );
+    });
+    assert!(err.contains("array factors should be float32 (10, 6)"), "{err}");
 }

@@ -82,11 +82,13 @@ fn torch(path: &Path) -> impl FnOnce(tch::TchError) -> DisentangleError + '_ {
     }
 }
 
-/// Images and what is known about them. Images are M x 48 x 48 x 3 uint8; factors M x K.
+/// Images and what is known about them. Images are M x 48 x 48 x 3 uint8; factors M x K, `None` for
+/// a user's own images (then every Pearson number is `None` and only the pair agreement measures the
+/// encoder).
 #[derive(Debug, Clone, Copy)]
 pub struct ImagesWithFactors<'a> {
     pub images: &'a [u8],
-    pub factors: &'a [f32],
+    pub factors: Option<&'a [f32]>,
 }
 
 /// The weak supervision: pairs of image indices and their N x K labels, with the labelled factors.
@@ -94,6 +96,9 @@ pub struct ImagesWithFactors<'a> {
 pub struct RankLabels<'a> {
     pub pairs: &'a [[usize; 2]],
     pub labels: &'a [u8],
+    /// N x K: false where the label is unknown (a person answered "Same" or "Can't tell"); `None` when
+    /// every label is known. See [`LabelledPairs`] for how an unknown label enters the loss.
+    pub known: Option<&'a [bool]>,
     pub labelled: &'a [bool],
 }
 
@@ -107,13 +112,23 @@ impl RankLabels<'_> {
 }
 
 /// The fixed labelled pairs as tensors, from which every iteration draws its batch.
+///
+/// A known label is 0 or 1. An unknown one ("Same" or "Can't tell" from a person) is 0.5: the
+/// discriminator's logit is `o(x1) + o(x2) + sum_k (2 y_k - 1)(d_k(x1) - d_k(x2))`, so at 0.5 factor k's
+/// term vanishes and the pair's logit is the mean of its logits under both orders. The pair still
+/// trains the unconditional part (its images are real) and its other factors' terms, but says nothing
+/// about the order on factor k. "Same" could be read as a tie; this model has no notion of closeness,
+/// and an equal chance of either order is what 0.5 means.
 #[derive(Debug)]
 pub struct LabelledPairs<'a> {
     images: Tensor,
     pairs: &'a [[usize; 2]],
-    /// N x (labelled factors), 0/1 as float.
+    /// N x (labelled factors), 0, 1 or (unknown) 0.5 as float.
     labels: Tensor,
 }
+
+/// Label value of an unknown label (see [`LabelledPairs`]).
+pub const UNKNOWN_LABEL: f32 = 0.5;
 
 impl<'a> LabelledPairs<'a> {
     /// `images` as [`images_to_tensor`] makes them, indexed by `labels.pairs`.
@@ -123,7 +138,15 @@ impl<'a> LabelledPairs<'a> {
         let rows: Vec<f32> = labels
             .labels
             .chunks_exact(k)
-            .flat_map(|row| labelled.iter().map(|&j| f32::from(row[j])))
+            .enumerate()
+            .flat_map(|(i, row)| {
+                labelled.iter().map(move |&j| {
+                    match labels.known.map_or(true, |known| known[i * k + j]) {
+                        true => f32::from(row[j]),
+                        false => UNKNOWN_LABEL,
+                    }
+                })
+            })
             .collect();
         Self {
             images: images.shallow_clone(),
@@ -518,7 +541,10 @@ fn check_inputs(
         return bad("the dataset has no labelled pairs".into());
     }
     for (name, set) in [("train", train), ("eval", eval)] {
-        if set.factors.len() * 48 * 48 * 3 != set.images.len() * k {
+        if set
+            .factors
+            .is_some_and(|f| f.len() * 48 * 48 * 3 != set.images.len() * k)
+        {
             return bad(format!(
                 "{name} set: images and factors disagree on the image count"
             ));
@@ -543,8 +569,8 @@ struct Evaluation {
 /// training images' latent range.
 fn evaluate(
     encoder: &Encoder,
-    (train_images, train_factors): (&Tensor, &[f32]),
-    (eval_images, eval_factors): (&Tensor, &[f32]),
+    (train_images, train_factors): (&Tensor, Option<&[f32]>),
+    (eval_images, eval_factors): (&Tensor, Option<&[f32]>),
     labels: &RankLabels,
     iteration: u64,
     losses: Losses,
@@ -557,11 +583,12 @@ fn evaluate(
             .flatten(0, -1);
         Vec::<f32>::try_from(&means).unwrap_or_default()
     };
-    let correlations = |means: &[f32], factors: &[f32]| {
-        diagonal_correlations(means, factors, k)
+    let correlations = |means: &[f32], factors: Option<&[f32]>| match factors {
+        Some(factors) => diagonal_correlations(means, factors, k)
             .into_iter()
             .map(|c| c.is_finite().then_some(c))
-            .collect()
+            .collect(),
+        None => vec![None; k],
     };
     let train_means = latent_means(train_images);
     let mut train_range = vec![(f32::INFINITY, f32::NEG_INFINITY); k];
@@ -583,6 +610,7 @@ fn evaluate(
             k,
             labels.pairs,
             labels.labels,
+            labels.known,
             labels.labelled,
         ),
         precision: None,

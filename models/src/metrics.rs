@@ -31,28 +31,32 @@ pub fn diagonal_correlations(latents: &[f32], factors: &[f32], k: usize) -> Vec<
 }
 
 /// Per factor, the fraction of labelled pairs whose latents are ordered as their rank label says
-/// (label 1: the first image's factor is the smaller); `None` for factors without labels. It needs only
-/// the weak labels, so it measures an encoder on data without true factor values. `latents` is
-/// row-major M x K, `labels` row-major (pairs) x K.
+/// (label 1: the first image's factor is the smaller), over the pairs whose label is `known` (all when
+/// `None`); `None` for factors without labels or without a known label. It needs only the weak labels,
+/// so it measures an encoder on data without true factor values. `latents` is row-major M x K, `labels`
+/// and `known` row-major (pairs) x K.
 pub fn pair_agreement(
     latents: &[f32],
     k: usize,
     pairs: &[[usize; 2]],
     labels: &[u8],
+    known: Option<&[bool]>,
     labelled: &[bool],
 ) -> Vec<Option<f64>> {
     (0..k)
         .map(|j| {
-            labelled[j].then(|| {
-                let agreeing = pairs
-                    .iter()
-                    .zip(labels.chunks_exact(k))
-                    .filter(|([a, b], row)| {
-                        u8::from(latents[a * k + j] < latents[b * k + j]) == row[j]
-                    })
-                    .count();
-                agreeing as f64 / pairs.len().max(1) as f64
-            })
+            if !labelled[j] {
+                return None;
+            }
+            let (mut agreeing, mut counted) = (0usize, 0usize);
+            for (i, ([a, b], row)) in pairs.iter().zip(labels.chunks_exact(k)).enumerate() {
+                if known.is_some_and(|known| !known[i * k + j]) {
+                    continue;
+                }
+                counted += 1;
+                agreeing += usize::from(u8::from(latents[a * k + j] < latents[b * k + j]) == row[j]);
+            }
+            (counted > 0).then(|| agreeing as f64 / counted as f64)
         })
         .collect()
 }
@@ -83,11 +87,16 @@ mod tests {
         // Factor 0's labels say "first smaller" for the first two and the last pair, matching latent 0
         // on all four; the same labels for factor 1, whose latent runs the other way, match none.
         let labels = [1, 1, 1, 1, 0, 0, 1, 1];
-        let a = pair_agreement(&latents, 2, &pairs, &labels, &[true, true]);
+        let a = pair_agreement(&latents, 2, &pairs, &labels, None, &[true, true]);
         assert_eq!(a, vec![Some(1.0), Some(0.0)]);
         // Factor 0 labels the last two pairs the wrong way round; factor 1 is unlabelled.
         let half = [1, 1, 1, 0, 1, 1, 0, 0];
-        let a = pair_agreement(&latents, 2, &pairs, &half, &[true, false]);
+        let a = pair_agreement(&latents, 2, &pairs, &half, None, &[true, false]);
         assert_eq!(a, vec![Some(0.5), None]);
+        // Unknown labels are not counted: masking the two wrong ones leaves factor 0 in full agreement,
+        // and a factor with no known label has no agreement at all.
+        let known = [true, false, true, false, false, false, false, false];
+        let a = pair_agreement(&latents, 2, &pairs, &half, Some(&known), &[true, true]);
+        assert_eq!(a, vec![Some(1.0), None]);
     }
 }

@@ -920,6 +920,35 @@ mod tests {
     }
 
     #[test]
+    fn an_unknown_label_is_the_mean_of_both_orders_and_ignores_the_order() {
+        // "Same" and "Can't tell" enter as 0.5 (disentangle::UNKNOWN_LABEL): factor 0's term must
+        // vanish, leaving factor 1's term and the unconditional part untouched.
+        tch::manual_seed(1);
+        let model = RankPairing::new(2, &[0, 1], RankPairingConfig::default(), Device::Cpu);
+        let a = Tensor::rand([4, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let b = Tensor::rand([4, 3, 48, 48], (Kind::Float, Device::Cpu));
+        let labels = |first: f32| {
+            Tensor::from_slice(&[first, 1.0])
+                .view([1, 2])
+                .repeat([4, 1])
+        };
+        let logit = |x1: &Tensor, x2: &Tensor, first: f32| {
+            model.discriminator.logit(x1, x2, &labels(first), false)
+        };
+        let unknown = logit(&a, &b, crate::disentangle::UNKNOWN_LABEL);
+        let mean = (logit(&a, &b, 0.0) + logit(&a, &b, 1.0)) / 2.0;
+        assert!(unknown.allclose(&mean, 1e-5, 1e-6, false));
+        assert!(!logit(&a, &b, 0.0).allclose(&logit(&a, &b, 1.0), 1e-5, 1e-6, false));
+        // With factor 0 unknown and factor 1's label flipped along with the images, the order of the
+        // images no longer matters.
+        let flipped = Tensor::from_slice(&[crate::disentangle::UNKNOWN_LABEL, 0.0])
+            .view([1, 2])
+            .repeat([4, 1]);
+        let swapped = model.discriminator.logit(&b, &a, &flipped, false);
+        assert!(unknown.allclose(&swapped, 1e-5, 1e-6, false));
+    }
+
+    #[test]
     fn training_steps_run_and_move_every_network() {
         tch::manual_seed(0);
         let mut model = RankPairing::new(

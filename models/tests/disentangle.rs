@@ -69,11 +69,12 @@ fn run(
 ) -> Result<Vec<Event>, DisentangleError> {
     let set = ImagesWithFactors {
         images: &d.images,
-        factors: &d.factors,
+        factors: Some(&d.factors),
     };
     let labels = RankLabels {
         pairs: &d.pairs,
         labels: &d.labels,
+        known: None,
         labelled: &[true, false],
     };
     let mut events = Vec::new();

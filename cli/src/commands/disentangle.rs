@@ -20,7 +20,8 @@ const PROGRESS_LOG_EVERY: Duration = Duration::from_secs(30);
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Dataset folder written by `wsc dataset` (train.npz and eval.npz).
+    /// Dataset folder written by `wsc dataset` (train.npz and eval.npz) or by `wsc import` and
+    /// `wsc label export` (train.npz only: the training images are then the evaluation set too).
     #[arg(long)]
     data: PathBuf,
     /// Output folder for the model, metrics and checkpoints.
@@ -96,7 +97,21 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         wsc_envs::dataset::load(&path).with_context(|| format!("reading {}", path.display()))
     };
     let train = load("train.npz")?;
-    let eval = load("eval.npz")?;
+    let eval = if args.data.join("eval.npz").exists() {
+        load("eval.npz")?
+    } else {
+        tracing::info!(
+            "{} has no eval.npz: evaluating on the training images",
+            args.data.display()
+        );
+        train.clone()
+    };
+    let has_true_factors = train.factors.is_some() && eval.factors.is_some();
+    if !has_true_factors {
+        tracing::info!(
+            "no true factor values: progress shows the pair agreement instead of Pearson numbers"
+        );
+    }
     anyhow::ensure!(
         train.factor_count() == eval.factor_count(),
         "train.npz has {} factors but eval.npz has {}",
@@ -151,16 +166,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         &config,
         ImagesWithFactors {
             images: &train.images,
-            factors: &train.factors,
+            factors: train.factors.as_deref(),
         },
         RankLabels {
             pairs: &train.pairs,
             labels: &train.labels,
+            known: train.label_mask.as_deref(),
             labelled: &train.labelled,
         },
         ImagesWithFactors {
             images: &eval.images,
-            factors: &eval.factors,
+            factors: eval.factors.as_deref(),
         },
         &args.out,
         args.resume,
@@ -197,7 +213,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 }
             }
             Event::Evaluated(r) => {
-                let mut summary = summarise(&names, &r.pearson_eval);
+                let mut summary = summarise(&names, &r.pearson_eval, has_true_factors);
                 if let Some(a) = r.mean_pair_agreement() {
                     summary.push_str(&format!(" pair_agreement={a:.4}"));
                 }
@@ -230,11 +246,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     );
     println!(
         "pearson(latent k, factor k), train: {}",
-        summarise(&names, &last.pearson_train)
+        summarise(&names, &last.pearson_train, has_true_factors)
     );
     println!(
         "pearson(latent k, factor k), eval:  {}",
-        summarise(&names, &last.pearson_eval)
+        summarise(&names, &last.pearson_eval, has_true_factors)
     );
     // What best/ holds, which after --resume may come from an earlier session of the run.
     let best_dir = args.out.join(disentangle::BEST);
@@ -247,7 +263,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             println!(
                 "best mean pair agreement {agreement:.4} at iteration {} (eval pearson {}) in {}",
                 best.iteration,
-                summarise(&names, &eval),
+                summarise(&names, &eval, has_true_factors),
                 best_dir.display()
             );
         }
@@ -255,7 +271,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn summarise(names: &[String], values: &[Option<f64>]) -> String {
+fn summarise(names: &[String], values: &[Option<f64>], has_true_factors: bool) -> String {
+    if !has_true_factors {
+        return "n/a (no true factor values)".into();
+    }
     names
         .iter()
         .zip(values)

@@ -153,7 +153,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let (updates, env_steps) = (state.updates, state.env_steps);
     let goals = wsc_envs::dataset::load(&info.goals)?;
     let k = goals.factor_names.len();
-    let available = goals.factors.len() / k.max(1);
+    let goal_factors = goals.factors.as_deref().with_context(|| {
+        format!(
+            "{} has no true factor values: evaluation goals need them",
+            info.goals.display()
+        )
+    })?;
+    let available = goal_factors.len() / k.max(1);
     if args.goals == 0 || args.goals > available {
         bail!(
             "--goals {} but {} holds {available} goal images",
@@ -169,7 +175,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             &mut env,
             &agent,
             &goals.images,
-            &goals.factors,
+            goal_factors,
             k,
             args.goals,
         )?;
@@ -190,7 +196,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         &mut env,
         &agent,
         &goals.images,
-        &goals.factors,
+        goal_factors,
         k,
         args.goals,
     )?;

@@ -151,6 +151,7 @@ fn batch_draw_ms(k: usize, iters: usize) -> f64 {
     let rank_labels = RankLabels {
         pairs: &pairs,
         labels: &labels,
+        known: None,
         labelled: &labelled,
     };
     let drawn = LabelledPairs::new(&images_to_tensor(&images, tch::Device::Cpu), &rank_labels);
