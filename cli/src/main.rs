@@ -3,6 +3,9 @@
 //! ```text
 //! wsc envs
 //! wsc dataset --env push3 --images 512 --pairs 4096 --out data/push3
+//! wsc import --images photos/ --out data/mine --factors "puck_x:the puck further right"
+//! wsc label --data data/mine
+//! wsc label export --data data/mine
 //! wsc disentangle --data data/push3 --out models/push3 --iters 100000
 //! wsc encode --model models/push3 --data data/push3/eval.npz --out eval_latents.npy
 //! wsc router --listen tcp/127.0.0.1:7447
@@ -35,6 +38,10 @@ enum Command {
     Envs(commands::envs::Args),
     /// Render a weakly-labelled dataset: train.npz, eval.npz and preview.png.
     Dataset(commands::dataset::Args),
+    /// Turn a folder of your own PNG or JPEG images into a dataset to label.
+    Import(commands::import::Args),
+    /// Label pairs of images in a browser page; `wsc label export` writes the answers into the dataset.
+    Label(commands::label::Args),
     /// Learn the disentangled encoder (Shu et al. rank pairing) from a weakly-labelled dataset.
     Disentangle(commands::disentangle::Args),
     /// Train the observation beta-VAE on a dataset's training images.
@@ -78,6 +85,7 @@ fn writes_only_files_and_text(command: &Command) -> bool {
         command,
         Command::Envs(_)
             | Command::Dataset(_)
+            | Command::Import(_)
             | Command::Disentangle(_)
             | Command::Vae(_)
             | Command::Encode(_)
@@ -101,6 +109,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Envs(args) => commands::envs::run(args),
         Command::Dataset(args) => commands::dataset::run(args),
+        Command::Import(args) => commands::import::run(args),
+        Command::Label(args) => commands::label::run(args),
         Command::Disentangle(args) => commands::disentangle::run(args),
         Command::Vae(args) => commands::vae::run(args),
         Command::Encode(args) => commands::encode::run(args),

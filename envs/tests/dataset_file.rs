@@ -28,7 +28,10 @@ fn a_generated_dataset_loads_with_consistent_labels() {
     assert_eq!(d.interest, vec![2, 3]);
     assert_eq!(d.factor_names[2], "obj1_x");
     assert_eq!(d.label_mask, None, "simulator labels are all known");
-    let factors = d.factors.as_deref().expect("a generated dataset has true factors");
+    let factors = d
+        .factors
+        .as_deref()
+        .expect("a generated dataset has true factors");
     for (i, [a, b]) in d.pairs.iter().enumerate() {
         for k in 0..6 {
             assert_eq!(
@@ -216,5 +219,8 @@ fn factors_and_the_label_mask_are_optional_and_checked() {
             NpyArray::new(vec![10, 5], NpyData::F32(vec![0.0; 50])),
         );
     });
-    assert!(err.contains("array factors should be float32 (10, 6)"), "{err}");
+    assert!(
+        err.contains("array factors should be float32 (10, 6)"),
+        "{err}"
+    );
 }

@@ -54,7 +54,8 @@ pub fn pair_agreement(
                     continue;
                 }
                 counted += 1;
-                agreeing += usize::from(u8::from(latents[a * k + j] < latents[b * k + j]) == row[j]);
+                agreeing +=
+                    usize::from(u8::from(latents[a * k + j] < latents[b * k + j]) == row[j]);
             }
             (counted > 0).then(|| agreeing as f64 / counted as f64)
         })

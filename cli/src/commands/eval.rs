@@ -171,14 +171,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut agent = Agent::load(task, method, Some(&info.disentangle), &info.vae, &sac)?;
     let untrained = if args.untrained_reference {
         tracing::info!("evaluating an untrained policy on {} goals", args.goals);
-        let (s, _) = evaluate(
-            &mut env,
-            &agent,
-            &goals.images,
-            goal_factors,
-            k,
-            args.goals,
-        )?;
+        let (s, _) = evaluate(&mut env, &agent, &goals.images, goal_factors, k, args.goals)?;
         Some(s)
     } else {
         None
@@ -192,14 +185,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "evaluating the trained policy on {} goals",
         args.goals
     );
-    let (trained, initial) = evaluate(
-        &mut env,
-        &agent,
-        &goals.images,
-        goal_factors,
-        k,
-        args.goals,
-    )?;
+    let (trained, initial) =
+        evaluate(&mut env, &agent, &goals.images, goal_factors, k, args.goals)?;
     let interpretability = if args.grid >= 2 && args.interpret_seeds >= 1 {
         super::interpret::study(&mut env, &agent, args.grid, args.interpret_seeds, &args.run)?
     } else {
