@@ -106,8 +106,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
         train.clone()
     };
-    let has_true_factors = train.factors.is_some() && eval.factors.is_some();
-    if !has_true_factors {
+    // Imported images have no true factor values: their Pearson numbers are not available (an
+    // eval.npz with true factors, rendered by `wsc dataset`, still gives eval Pearson numbers).
+    let (train_has_factors, eval_has_factors) = (train.factors.is_some(), eval.factors.is_some());
+    if !eval_has_factors {
         tracing::info!(
             "no true factor values: progress shows the pair agreement instead of Pearson numbers"
         );
@@ -213,7 +215,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 }
             }
             Event::Evaluated(r) => {
-                let mut summary = summarise(&names, &r.pearson_eval, has_true_factors);
+                let mut summary = summarise(&names, &r.pearson_eval, eval_has_factors);
                 if let Some(a) = r.mean_pair_agreement() {
                     summary.push_str(&format!(" pair_agreement={a:.4}"));
                 }
@@ -246,11 +248,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     );
     println!(
         "pearson(latent k, factor k), train: {}",
-        summarise(&names, &last.pearson_train, has_true_factors)
+        summarise(&names, &last.pearson_train, train_has_factors)
     );
     println!(
         "pearson(latent k, factor k), eval:  {}",
-        summarise(&names, &last.pearson_eval, has_true_factors)
+        summarise(&names, &last.pearson_eval, eval_has_factors)
     );
     // What best/ holds, which after --resume may come from an earlier session of the run.
     let best_dir = args.out.join(disentangle::BEST);
@@ -263,7 +265,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             println!(
                 "best mean pair agreement {agreement:.4} at iteration {} (eval pearson {}) in {}",
                 best.iteration,
-                summarise(&names, &eval, has_true_factors),
+                summarise(&names, &eval, eval_has_factors),
                 best_dir.display()
             );
         }
