@@ -40,7 +40,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (sim, out) = (sim.ok_or("--sim DIR")?, out.ok_or("--out DIR")?);
     let rendered = wsc_envs::dataset::load(&sim.join("train.npz"))?;
     let k = rendered.factor_count();
-    let factors = rendered.factors.as_deref().ok_or("the --sim dataset has no factors")?;
+    let factors = rendered
+        .factors
+        .as_deref()
+        .ok_or("the --sim dataset has no factors")?;
 
     let pngs = out.with_extension("pngs");
     let names = write_pngs(&rendered.images, &pngs)?;
@@ -67,7 +70,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         },
         |_, _| {},
     )?;
-    println!("imported {} images into {}", summary.images, summary.dataset.display());
+    println!(
+        "imported {} images into {}",
+        summary.images,
+        summary.dataset.display()
+    );
 
     let answers = pairs * k;
     let server = LabelServer::open(&ServerConfig {

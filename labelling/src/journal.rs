@@ -107,10 +107,12 @@ impl Journal {
                     good_bytes += line.len() as u64 + 1;
                 }
                 Err(_) if last => torn_tail = !line.is_empty(),
-                Err(e) => return Err(bad(format!(
+                Err(e) => {
+                    return Err(bad(format!(
                     "line {line_number} is not a journal record ({e}); the journal is damaged and \
                          is left as it is"
-                ))),
+                )))
+                }
             }
         }
         let mut records = records.into_iter();

@@ -37,8 +37,11 @@ fn folder(dir: &Path, n: u8) -> PathBuf {
 
 fn imported(root: &Path, name: &str, n: u8) -> PathBuf {
     let out = root.join(name);
-    import::import(&config(&folder(&root.join(format!("{name}-images")), n), &out), |_, _| {})
-        .unwrap();
+    import::import(
+        &config(&folder(&root.join(format!("{name}-images")), n), &out),
+        |_, _| {},
+    )
+    .unwrap();
     out
 }
 
@@ -50,7 +53,10 @@ fn a_folder_without_images_or_with_mixed_channels_is_refused_and_nothing_is_writ
     std::fs::write(empty.join("readme.txt"), "no images here").unwrap();
     let out = root.path().join("out");
     let err = import::import(&config(&empty, &out), |_, _| {}).unwrap_err();
-    assert!(err.to_string().contains("holds no PNG or JPEG images"), "{err}");
+    assert!(
+        err.to_string().contains("holds no PNG or JPEG images"),
+        "{err}"
+    );
     assert!(!out.join("train.npz").exists());
 
     let mixed = root.path().join("mixed");
@@ -150,7 +156,11 @@ fn a_torn_last_record_is_dropped_and_damage_elsewhere_is_an_error() {
     let journal = Journal::open(&path, "d1", &names).unwrap();
     assert_eq!(journal.standing().count(), 0);
     drop(journal);
-    assert_eq!(std::fs::read(&path).unwrap(), whole, "trimmed to the last whole record");
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        whole,
+        "trimmed to the last whole record"
+    );
 
     let mut damaged = whole.clone();
     damaged.extend_from_slice(b"garbage\n");
@@ -221,11 +231,22 @@ fn answers_the_server_did_not_ask_for_are_refused_and_store_nothing() {
         stop,
     };
     let token = Some(running.token.as_str());
-    let journal_len = || std::fs::read_to_string(data.join(journal::FILE_NAME)).unwrap().lines().count();
+    let journal_len = || {
+        std::fs::read_to_string(data.join(journal::FILE_NAME))
+            .unwrap()
+            .lines()
+            .count()
+    };
 
     let (status, _) = call(&running, "GET", "/api/state?labeller=ann", None, "");
     assert_eq!(status, 403, "no token");
-    let (status, _) = call(&running, "GET", "/api/state?labeller=ann", Some("wrong!"), "");
+    let (status, _) = call(
+        &running,
+        "GET",
+        "/api/state?labeller=ann",
+        Some("wrong!"),
+        "",
+    );
     assert_eq!(status, 403, "wrong token");
     let (status, _) = call(&running, "GET", "/?token=nope", None, "");
     assert_eq!(status, 403, "the page itself needs the token");
@@ -233,13 +254,17 @@ fn answers_the_server_did_not_ask_for_are_refused_and_store_nothing() {
     assert_eq!(status, 200);
     let asked = state["question"]["id"].as_u64().unwrap();
 
-    let answer = |who: &str, id: u64| json!({"labeller": who, "question": id, "answer": "left"}).to_string();
+    let answer =
+        |who: &str, id: u64| json!({"labeller": who, "question": id, "answer": "left"}).to_string();
     for (body, expected) in [
         (answer("ann", asked + 7), 409),
         (answer("bob", asked), 409),
         (answer("<script>", asked), 400),
         ("{not json".to_string(), 400),
-        (json!({"labeller": "ann", "question": asked, "answer": "maybe"}).to_string(), 400),
+        (
+            json!({"labeller": "ann", "question": asked, "answer": "maybe"}).to_string(),
+            400,
+        ),
         ("x".repeat(10_000), 413),
     ] {
         let (status, reply) = call(&running, "POST", "/api/answer", token, &body);
@@ -249,15 +274,33 @@ fn answers_the_server_did_not_ask_for_are_refused_and_store_nothing() {
     let (status, _) = call(&running, "POST", "/api/answer", None, &answer("ann", asked));
     assert_eq!(status, 403);
     assert_eq!(journal_len(), 1, "only the header: nothing was stored");
-    let (status, _) = call(&running, "POST", "/api/undo", token, r#"{"labeller":"ann"}"#);
+    let (status, _) = call(
+        &running,
+        "POST",
+        "/api/undo",
+        token,
+        r#"{"labeller":"ann"}"#,
+    );
     assert_eq!(status, 409, "nothing to undo");
 
-    let (status, state) = call(&running, "POST", "/api/answer", token, &answer("ann", asked));
+    let (status, state) = call(
+        &running,
+        "POST",
+        "/api/answer",
+        token,
+        &answer("ann", asked),
+    );
     assert_eq!(status, 200);
     assert_eq!(state["answered_by_you"], 1);
     assert_eq!(journal_len(), 2);
     // The same answer again is for a question no longer waiting.
-    let (status, _) = call(&running, "POST", "/api/answer", token, &answer("ann", asked));
+    let (status, _) = call(
+        &running,
+        "POST",
+        "/api/answer",
+        token,
+        &answer("ann", asked),
+    );
     assert_eq!(status, 409);
     assert_eq!(journal_len(), 2);
     let (status, _) = call(&running, "GET", "/images/6.png?token=s3cret", None, "");

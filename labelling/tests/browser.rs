@@ -19,7 +19,7 @@ use wsc_labelling::webdriver::Browser;
 use wsc_labelling::Answer;
 
 const FACTORS: &str = "hand_x:the hand further right,hand_y:the hand further up,\
-                       obj1_x:the puck further right,obj1_y:the puck further up";
+                       obj_x:the puck further right,obj_y:the puck further up";
 
 struct Running {
     stop: Arc<AtomicBool>,
