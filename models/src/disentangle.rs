@@ -141,7 +141,7 @@ impl<'a> LabelledPairs<'a> {
             .enumerate()
             .flat_map(|(i, row)| {
                 labelled.iter().map(move |&j| {
-                    match labels.known.map_or(true, |known| known[i * k + j]) {
+                    match labels.known.is_none_or(|known| known[i * k + j]) {
                         true => f32::from(row[j]),
                         false => UNKNOWN_LABEL,
                     }
