@@ -253,7 +253,9 @@ impl Replay {
             policy_lag: (!lags.is_empty()).then(|| PolicyLag {
                 min: lags.iter().copied().min().unwrap_or(0),
                 max: lags.iter().copied().max().unwrap_or(0),
-                mean: lags.iter().sum::<u64>() as f64 / lags.len() as f64,
+                // Summed in f64: a version from the network can be near u64::MAX, and a u64 sum of such
+                // lags would overflow.
+                mean: lags.iter().map(|&l| l as f64).sum::<f64>() / lags.len() as f64,
             }),
             goal_sources: (goals > 0).then(|| GoalSourceFractions {
                 rollout: fraction(c.goal_sources[0]),
@@ -367,6 +369,22 @@ mod tests {
             reason.contains("method wsc") && reason.contains("asks for rig"),
             "{reason}"
         );
+    }
+
+    #[test]
+    fn stats_survive_versions_near_the_top_of_u64() {
+        let task = Task::by_name("push1").unwrap();
+        let mut r = Replay::new(task, Method::Wsc, small()).unwrap();
+        for (actor, version) in [("a", 0), ("b", 1)] {
+            let mut e = episode(version, 50);
+            e.actor.id = actor.into();
+            e.policy_version = version;
+            assert!(matches!(r.insert(e), Insert::Stored { .. }));
+        }
+        let _ = r.sample(&request(16, u64::MAX));
+        let lag = r.stats().policy_lag.expect("two actors");
+        assert_eq!((lag.min, lag.max), (u64::MAX - 1, u64::MAX));
+        assert!(lag.mean > 1.8e19, "{}", lag.mean);
     }
 
     #[test]

@@ -78,6 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
              (plain HTTP, not encrypted)"
         );
     }
+    let data_dir = data.clone();
     let server = LabelServer::open(&ServerConfig {
         data,
         listen: SocketAddr::new(ip, serve.port),
@@ -94,6 +95,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))?;
     }
+    let journal = server.journal_path().to_path_buf();
     server.run(&stop);
+    println!(
+        "stopped; every answer is in {}; export with: wsc label export --data {}",
+        journal.display(),
+        data_dir.display()
+    );
     Ok(ExitCode::SUCCESS)
 }
