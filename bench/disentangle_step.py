@@ -13,31 +13,7 @@ import torch
 from torch import nn
 from torch.nn.utils.parametrizations import spectral_norm
 
-LEAK = 0.2
-
-
-def sn_conv(cin, cout):
-    return spectral_norm(nn.Conv2d(cin, cout, 4, 2, 1))
-
-
-def conv_stack(channels):
-    layers, cin = [], 3
-    for c in channels:
-        layers += [sn_conv(cin, c), nn.LeakyReLU(LEAK)]
-        cin = c
-    return nn.Sequential(*layers, nn.Flatten())
-
-
-class Encoder(nn.Module):
-    def __init__(self, k):
-        super().__init__()
-        self.k = k
-        self.body = nn.Sequential(conv_stack([32, 32, 64, 64]), spectral_norm(nn.Linear(576, 128)), nn.LeakyReLU(LEAK),
-                                  spectral_norm(nn.Linear(128, 2 * k)))
-
-    def forward(self, x):
-        out = self.body(x)
-        return out[:, : self.k], nn.functional.softplus(out[:, self.k:]) + 1e-8
+from torch_nets import LEAK, Encoder, conv_stack
 
 
 class Discriminator(nn.Module):

@@ -17,9 +17,7 @@ script; it prints one JSON line.
 """
 
 import argparse
-import copy
 import json
-import math
 import os
 import sys
 import time
@@ -28,89 +26,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from torch import nn  # noqa: E402
-from torch.nn.utils.parametrizations import spectral_norm  # noqa: E402
 
-LEAK = 0.2
-
-
-# The observation beta-VAE of bench/vae_step.py; the loop uses its encoder's mean.
-class Vae(nn.Module):
-    def __init__(self, latents):
-        super().__init__()
-        self.enc = nn.Sequential(
-            nn.Conv2d(3, 16, 5, 3), nn.ReLU(), nn.Conv2d(16, 32, 3, 2), nn.ReLU(),
-            nn.Conv2d(32, 64, 3, 2), nn.ReLU(), nn.Flatten(), nn.Linear(576, 576),
-        )
-        self.mu, self.logvar = nn.Linear(576, latents), nn.Linear(576, latents)
-        self.fc = nn.Linear(latents, 576)
-        self.dec = nn.Sequential(
-            nn.ConvTranspose2d(64, 32, 3, 2), nn.ReLU(), nn.ConvTranspose2d(32, 16, 3, 2),
-            nn.ReLU(), nn.ConvTranspose2d(16, 3, 6, 3),
-        )
-
-    def mean(self, x):
-        return self.mu(self.enc(x))
-
-
-# The rank-pairing encoder e(s) of bench/disentangle_step.py.
-def sn_conv(cin, cout):
-    return spectral_norm(nn.Conv2d(cin, cout, 4, 2, 1))
-
-
-def conv_stack(channels):
-    layers, cin = [], 3
-    for c in channels:
-        layers += [sn_conv(cin, c), nn.LeakyReLU(LEAK)]
-        cin = c
-    return nn.Sequential(*layers, nn.Flatten())
-
-
-class Encoder(nn.Module):
-    def __init__(self, k):
-        super().__init__()
-        self.k = k
-        self.body = nn.Sequential(
-            conv_stack([32, 32, 64, 64]), spectral_norm(nn.Linear(576, 128)), nn.LeakyReLU(LEAK),
-            spectral_norm(nn.Linear(128, 2 * k)),
-        )
-
-    def forward(self, x):
-        out = self.body(x)
-        return out[:, : self.k], nn.functional.softplus(out[:, self.k :]) + 1e-8
-
-
-# The SAC networks of bench/sac_update.py.
-def mlp(inputs, hidden, outputs):
-    layers, width = [], inputs
-    for h in hidden:
-        layers += [nn.Linear(width, h), nn.ReLU()]
-        width = h
-    return nn.Sequential(*layers), nn.Linear(width, outputs)
-
-
-class Policy(nn.Module):
-    def __init__(self, inputs, actions, hidden):
-        super().__init__()
-        self.trunk, self.mean = mlp(inputs, hidden, actions)
-        self.log_std = nn.Linear(hidden[-1], actions)
-
-    def sample(self, x):
-        h = self.trunk(x)
-        mean, log_std = self.mean(h), self.log_std(h).clamp(-20, 2)
-        noise = torch.randn_like(mean)
-        action = torch.tanh(mean + noise * log_std.exp())
-        gaussian = (-0.5 * noise**2 - log_std - 0.5 * math.log(2 * math.pi)).sum(1, keepdim=True)
-        return action, gaussian - torch.log(1 - action**2 + 1e-6).sum(1, keepdim=True)
-
-
-class Critic(nn.Module):
-    def __init__(self, inputs, hidden):
-        super().__init__()
-        self.trunk, self.out = mlp(inputs, hidden, 1)
-
-    def forward(self, x, a):
-        return self.out(self.trunk(torch.cat([x, a], 1)))
+from torch_nets import Encoder, Sac, Vae  # noqa: E402
 
 
 class Env:
@@ -264,20 +181,11 @@ def main():
     goal_dim, action_dim = len(interest), len(a.action_axes)
     inputs = a.latents + goal_dim
     vae, encoder = Vae(a.latents).eval(), Encoder(a.factors).eval()
-    hidden = (400, 300)
-    policy = Policy(inputs, action_dim, hidden)
-    critics = [Critic(inputs + action_dim, hidden) for _ in range(2)]
-    targets = [copy.deepcopy(c) for c in critics]
-    for t in targets:
-        t.requires_grad_(False)
-    log_alpha = torch.zeros(1, requires_grad=True)
-    opt_pi = torch.optim.Adam(policy.parameters(), lr=1e-3)
-    opt_q = [torch.optim.Adam(c.parameters(), lr=1e-3) for c in critics]
-    opt_alpha = torch.optim.Adam([log_alpha], lr=1e-3)
+    sac = Sac(inputs, action_dim)
     replay = Replay(
         a.capacity, a.latents, action_dim, goal_dim, a.horizon, a.rollout_fraction, a.prior_fraction, rng
     )
-    # The renderer comes after the optimisers: Adam's constructor imports triton, and loading triton's
+    # The renderer comes after the optimisers (in Sac): Adam's constructor imports triton, and loading triton's
     # library once Mesa's EGL driver is in the process segfaults.
     env = Env(a)
 
@@ -291,36 +199,10 @@ def main():
     def sample_action(latent, goal):
         x = torch.from_numpy(np.concatenate([latent, goal])).unsqueeze(0)
         with torch.no_grad():
-            return policy.sample(x)[0][0].numpy()
+            return sac.policy.sample(x)[0][0].numpy()
 
     def update():
-        b = {k: torch.from_numpy(v) for k, v in replay.sample(a.batch).items()}
-        x = torch.cat([b["latents"], b["goals"]], 1)
-        x2 = torch.cat([b["next_latents"], b["goals"]], 1)
-        act, log_pi = policy.sample(x)
-        alpha_loss = -(log_alpha * (log_pi.detach() + (-action_dim))).mean()
-        opt_alpha.zero_grad()
-        alpha_loss.backward()
-        opt_alpha.step()
-        alpha = log_alpha.detach().exp()
-        with torch.no_grad():
-            a2, log_pi2 = policy.sample(x2)
-            q2 = torch.min(targets[0](x2, a2), targets[1](x2, a2)) - alpha * log_pi2
-            target = b["rewards"] + 0.99 * q2
-        q_losses = [((c(x, b["actions"]) - target) ** 2).mean() for c in critics]
-        q = torch.min(critics[0](x, act), critics[1](x, act))
-        policy_loss = (alpha * log_pi - q).mean()
-        opt_pi.zero_grad()
-        policy_loss.backward()
-        opt_pi.step()
-        for loss, o in zip(q_losses, opt_q):
-            o.zero_grad()
-            loss.backward()
-            o.step()
-        with torch.no_grad():
-            for t, c in zip(targets, critics):
-                for pt, pc in zip(t.parameters(), c.parameters()):
-                    pt.mul_(0.999).add_(pc, alpha=0.001)
+        sac.update({k: torch.from_numpy(v) for k, v in replay.sample(a.batch).items()})
 
     episode, step = 0, 0
     goal = rng.random(goal_dim, dtype=np.float32)

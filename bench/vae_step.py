@@ -3,31 +3,11 @@ architecture, batch and optimiser, timed per training step. Prints one JSON line
 
 import argparse
 import json
-import math
 import time
 
 import torch
-from torch import nn
 
-
-class Vae(nn.Module):
-    def __init__(self, latents):
-        super().__init__()
-        self.enc = nn.Sequential(nn.Conv2d(3, 16, 5, 3), nn.ReLU(), nn.Conv2d(16, 32, 3, 2), nn.ReLU(),
-                                 nn.Conv2d(32, 64, 3, 2), nn.ReLU(), nn.Flatten(), nn.Linear(576, 576))
-        self.mu, self.logvar = nn.Linear(576, latents), nn.Linear(576, latents)
-        self.fc = nn.Linear(latents, 576)
-        self.dec = nn.Sequential(nn.ConvTranspose2d(64, 32, 3, 2), nn.ReLU(), nn.ConvTranspose2d(32, 16, 3, 2),
-                                 nn.ReLU(), nn.ConvTranspose2d(16, 3, 6, 3))
-
-    def loss(self, x, beta):
-        h = self.enc(x)
-        mu, logvar = self.mu(h), self.logvar(h).abs() + math.log(1e-3)
-        z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
-        logits = self.dec(torch.relu(self.fc(z)).view(-1, 64, 3, 3))
-        kl = 0.5 * (logvar.exp() + mu ** 2 - 1 - logvar).sum(1).mean()
-        recon = nn.functional.binary_cross_entropy_with_logits(logits, x, reduction="sum") / x.shape[0]
-        return recon + beta * kl
+from torch_nets import Vae
 
 
 def main():

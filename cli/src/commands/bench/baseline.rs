@@ -6,6 +6,10 @@ use std::process::Command;
 
 use anyhow::{bail, Context};
 
+/// The networks and SAC update the PyTorch baselines import (`from torch_nets import ...`), written
+/// beside every embedded script.
+const TORCH_NETS: (&str, &str) = ("torch_nets.py", include_str!("../../../../bench/torch_nets.py"));
+
 /// The flags every benchmark with a Python baseline takes.
 #[derive(Debug, clap::Args)]
 pub struct BaselineArgs {
@@ -40,8 +44,14 @@ pub fn embedded_baseline(
     let python = python_interpreter(python)?;
     let scratch = tempfile_dir()?;
     let script = scratch.join(file);
-    let result = std::fs::write(&script, script_text)
-        .with_context(|| format!("writing {}", script.display()))
+    let (nets_file, nets_text) = TORCH_NETS;
+    let nets = scratch.join(nets_file);
+    let result = std::fs::write(&nets, nets_text)
+        .with_context(|| format!("writing {}", nets.display()))
+        .and_then(|()| {
+            std::fs::write(&script, script_text)
+                .with_context(|| format!("writing {}", script.display()))
+        })
         .and_then(|()| baseline_report(&python, &script, args));
     let _ = std::fs::remove_dir_all(&scratch);
     result
