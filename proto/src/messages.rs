@@ -96,11 +96,15 @@ impl WireMessage for Episode {
         if self.steps == 0 {
             return Err(Invalid::NoSteps);
         }
-        check_finite("actions", &self.actions)?;
-        check_finite("observation_latents", &self.observation_latents)?;
-        check_finite("goal", &self.goal)?;
-        check_finite("achieved", &self.achieved)?;
-        check_finite("factors", &self.factors)
+        check_bounded("actions", &self.actions, MAX_ACTION)?;
+        check_bounded(
+            "observation_latents",
+            &self.observation_latents,
+            MAX_MAGNITUDE,
+        )?;
+        check_bounded("goal", &self.goal, MAX_MAGNITUDE)?;
+        check_bounded("achieved", &self.achieved, MAX_MAGNITUDE)?;
+        check_bounded("factors", &self.factors, MAX_MAGNITUDE)
     }
 }
 
@@ -248,13 +252,19 @@ impl WireMessage for SampleReply {
             b.next_observation_latents.len(),
             latents,
         )?;
-        check_finite("observation_latents", &b.observation_latents)?;
-        check_finite("next_observation_latents", &b.next_observation_latents)?;
-        check_finite("goals", &b.goals)?;
         check_len("actions", b.actions.len(), n * b.action_dim as usize)?;
         check_len("goals", b.goals.len(), n * b.goal_dim as usize)?;
         check_len("rewards", b.rewards.len(), n)?;
-        check_finite("rewards", &b.rewards)
+        check_bounded("observation_latents", &b.observation_latents, MAX_MAGNITUDE)?;
+        check_bounded(
+            "next_observation_latents",
+            &b.next_observation_latents,
+            MAX_MAGNITUDE,
+        )?;
+        check_bounded("actions", &b.actions, MAX_ACTION)?;
+        check_bounded("goals", &b.goals, MAX_MAGNITUDE)?;
+        // A reward is minus a distance between two bounded points of at most a few hundred dimensions.
+        check_bounded("rewards", &b.rewards, MAX_REWARD)
     }
 }
 
@@ -328,6 +338,13 @@ pub enum Invalid {
         index: usize,
         value: f32,
     },
+    #[error("{what}[{index}] is {value}, beyond the bound {bound}")]
+    OutOfRange {
+        what: String,
+        index: usize,
+        value: f32,
+        bound: f32,
+    },
     #[error("an episode needs at least one step")]
     NoSteps,
     #[error("batch size {got} outside 1..={max}")]
@@ -345,6 +362,29 @@ fn check_len(what: &str, got: usize, expected: usize) -> Result<(), Invalid> {
         });
     }
     Ok(())
+}
+
+/// Largest magnitude accepted for a latent, goal, achieved goal or raw factor value. Encoder means,
+/// normalised goals and factors in metres, radians or light levels are all far inside it; a value beyond
+/// it can only be a fault or an attack, and one such value (1e18 was tried) destroys the critic.
+pub const MAX_MAGNITUDE: f32 = 1e4;
+/// Actions are tanh-squashed: within [-1, 1].
+pub const MAX_ACTION: f32 = 1.0;
+/// Largest reward magnitude in a batch.
+pub const MAX_REWARD: f32 = 1e6;
+
+/// Finite and within `bound` in magnitude.
+fn check_bounded(what: &str, values: &[f32], bound: f32) -> Result<(), Invalid> {
+    check_finite(what, values)?;
+    match values.iter().position(|v| v.abs() > bound) {
+        Some(index) => Err(Invalid::OutOfRange {
+            what: what.to_string(),
+            index,
+            value: values[index],
+            bound,
+        }),
+        None => Ok(()),
+    }
 }
 
 fn check_finite(what: &str, values: &[f32]) -> Result<(), Invalid> {

@@ -284,3 +284,63 @@ fn stats_are_plain_json() {
     assert_eq!(StatsRecord::from_json(&json).unwrap(), s);
     assert!(StatsRecord::from_json(b"{").is_err());
 }
+
+#[test]
+fn huge_finite_values_and_non_finite_batch_actions_are_invalid() {
+    let out_of_range = |r: Result<Episode, DecodeError>| {
+        matches!(
+            r,
+            Err(DecodeError::Invalid {
+                reason: Invalid::OutOfRange { .. },
+                ..
+            })
+        )
+    };
+    for field in ["latents", "achieved", "goal", "factors", "actions"] {
+        let mut e = episode(3);
+        match field {
+            "latents" => e.observation_latents[2] = 1e18,
+            "achieved" => e.achieved[0] = -1e18,
+            "goal" => e.goal[1] = 2e4,
+            "factors" => e.factors[0] = 1e18,
+            _ => e.actions[0] = 1.5,
+        }
+        assert!(out_of_range(Episode::decode(&e.encode())), "{field}");
+    }
+    let mut e = episode(3);
+    e.actions[0] = -1.0;
+    e.observation_latents[0] = MAX_MAGNITUDE;
+    assert!(
+        Episode::decode(&e.encode()).is_ok(),
+        "the bounds themselves are allowed"
+    );
+
+    let batch = |actions: Vec<f32>, rewards: Vec<f32>| {
+        SampleReply::Batch(TransitionBatch {
+            batch_size: 2,
+            action_dim: 1,
+            goal_dim: 1,
+            latent_dim: 1,
+            observations: vec![],
+            next_observations: vec![],
+            observation_latents: vec![0.5; 2],
+            next_observation_latents: vec![0.25; 2],
+            actions,
+            goals: vec![0.1, 0.2],
+            rewards,
+            oldest_policy_version: 1,
+            inserted_transitions: 100,
+        })
+    };
+    let ok = batch(vec![0.5, -0.5], vec![-0.3, -0.4]);
+    assert_eq!(SampleReply::decode(&ok.encode()).unwrap(), ok);
+    for bad in [
+        batch(vec![f32::NAN, 0.0], vec![-0.3, -0.4]),
+        batch(vec![0.5, 0.0], vec![-1e30, -0.4]),
+    ] {
+        assert!(matches!(
+            SampleReply::decode(&bad.encode()),
+            Err(DecodeError::Invalid { .. })
+        ));
+    }
+}

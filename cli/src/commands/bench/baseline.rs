@@ -8,7 +8,10 @@ use anyhow::{bail, Context};
 
 /// The networks and SAC update the PyTorch baselines import (`from torch_nets import ...`), written
 /// beside every embedded script.
-const TORCH_NETS: (&str, &str) = ("torch_nets.py", include_str!("../../../../bench/torch_nets.py"));
+const TORCH_NETS: (&str, &str) = (
+    "torch_nets.py",
+    include_str!("../../../../bench/torch_nets.py"),
+);
 
 /// The flags every benchmark with a Python baseline takes.
 #[derive(Debug, clap::Args)]
