@@ -70,14 +70,16 @@ impl Journal {
             path: path.to_path_buf(),
             reason,
         };
-        if !path.exists() {
+        // An empty file is what a crash between creating the journal and writing its header leaves.
+        let empty = fs::metadata(path).is_ok_and(|m| m.len() == 0);
+        if !path.exists() || empty {
             let header = Record::Header {
                 format: FORMAT,
                 dataset: dataset.into(),
                 factors: factors.to_vec(),
             };
             let mut file = OpenOptions::new()
-                .create_new(true)
+                .create_new(!empty)
                 .append(true)
                 .open(path)
                 .map_err(LabellingError::io(path))?;

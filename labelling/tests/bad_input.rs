@@ -148,8 +148,11 @@ fn a_torn_last_record_is_dropped_and_damage_elsewhere_is_an_error() {
     let root = tempfile::tempdir().unwrap();
     let path = root.path().join(journal::FILE_NAME);
     let names = vec!["x".to_string()];
+    // A crash right after creating the file leaves it empty: it becomes a fresh journal.
+    std::fs::write(&path, b"").unwrap();
     drop(Journal::open(&path, "d1", &names).unwrap());
     let whole = std::fs::read(&path).unwrap();
+    assert!(whole.starts_with(b"{\"kind\":\"header\""));
     let mut torn = whole.clone();
     torn.extend_from_slice(br#"{"kind":"answer","id":0,"labeller":"ann","pai"#);
     std::fs::write(&path, &torn).unwrap();
