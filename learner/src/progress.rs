@@ -25,7 +25,8 @@ pub struct Progress {
     logged: HashMap<String, EpochTotals>,
     latent_distance: HashMap<String, f64>,
     losses: Vec<UpdateStats>,
-    /// The replay's inserted-transition count, from batches and from its stats.
+    /// The replay's inserted-transition count, as the batches it serves carry it. Stats records are
+    /// for watching a run: anyone on the network can publish one, so none may move the budget.
     pub env_steps: u64,
 }
 
@@ -87,10 +88,7 @@ impl Progress {
                     }
                 }
             }
-            RoleStats::Replay(replay) => {
-                self.env_steps = self.env_steps.max(replay.inserted_transitions);
-            }
-            RoleStats::Learner(_) => {}
+            RoleStats::Replay(_) | RoleStats::Learner(_) => {}
         }
     }
 
@@ -208,6 +206,18 @@ mod tests {
             ..Default::default()
         };
         StatsRecord::new(id, 0.0, RoleStats::Actor(stats))
+    }
+
+    #[test]
+    fn replay_stats_do_not_move_the_env_step_count() {
+        use wsc_proto::stats::ReplayStats;
+        let mut p = Progress::starting_at(2_150);
+        let forged = ReplayStats {
+            inserted_transitions: 1_000_000_000_000_000,
+            ..Default::default()
+        };
+        p.observe(&StatsRecord::new("replay", 0.0, RoleStats::Replay(forged)));
+        assert_eq!(p.env_steps, 2_150);
     }
 
     #[test]
