@@ -196,7 +196,7 @@ mod tests {
             assert_eq!(b.next_observation_latents[i * 3], t + 1.0);
             assert_eq!(b.observations[i * IMAGE_BYTES] as f32, t);
             assert_eq!(b.next_observations[i * IMAGE_BYTES] as f32, t + 1.0);
-            assert_eq!(b.actions[i * 2], t);
+            assert_eq!(b.actions[i * 2], t / 1000.0);
             let goal = [b.goals[i * 2], b.goals[i * 2 + 1]];
             let source = if goal[1] == -1.0 {
                 GoalSource::Rollout

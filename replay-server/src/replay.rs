@@ -44,6 +44,9 @@ pub struct Replay {
     learner_version: u64,
     /// Latest policy version per actor, for lag stats.
     actor_versions: HashMap<String, u64>,
+    /// Per actor, the (epoch, episode index) of the newest episode stored: an actor numbers its episodes
+    /// in order, so one at or below it is a duplicated or replayed message.
+    newest_episode: HashMap<String, (u32, u64)>,
 }
 
 impl Replay {
@@ -60,6 +63,7 @@ impl Replay {
             counters: Counters::default(),
             learner_version: 0,
             actor_versions: HashMap::new(),
+            newest_episode: HashMap::new(),
             config,
         })
     }
@@ -110,8 +114,20 @@ impl Replay {
         let steps = e.steps as u64;
         let actor = e.actor.id.clone();
         let version = e.policy_version;
+        let position = (e.actor.epoch, e.episode_index);
+        if let Some(&newest) = self.newest_episode.get(&actor) {
+            if position <= newest {
+                self.counters.bad_messages += 1;
+                return Insert::Refused(format!(
+                    "episode {} of {actor} (epoch {}) is not newer than its newest stored one (episode \
+                     {} of epoch {}): a duplicated or replayed message",
+                    position.1, position.0, newest.1, newest.0
+                ));
+            }
+        }
         match self.store.insert(e) {
             Ok(evicted) => {
+                self.newest_episode.insert(actor.clone(), position);
                 self.limiter.record_insert(steps);
                 self.counters.inserted_transitions += steps;
                 self.counters.inserted_episodes += 1;
@@ -369,6 +385,31 @@ mod tests {
             reason.contains("method wsc") && reason.contains("asks for rig"),
             "{reason}"
         );
+    }
+
+    #[test]
+    fn duplicated_and_replayed_episodes_are_dropped() {
+        let task = Task::by_name("push1").unwrap();
+        let mut r = Replay::new(task, Method::Wsc, small()).unwrap();
+        let first = episode(3, 50);
+        assert!(matches!(r.insert(first.clone()), Insert::Stored { .. }));
+        let mut older = episode(2, 50);
+        older.actor = first.actor.clone();
+        for again in [first.clone(), older] {
+            let Insert::Refused(reason) = r.insert(again) else {
+                panic!("a duplicate must be refused");
+            };
+            assert!(reason.contains("duplicated or replayed"), "{reason}");
+        }
+        assert_eq!(r.counters().bad_messages, 2);
+        assert_eq!(r.stored_transitions(), 50, "nothing stored twice");
+        // The next episode, and a restarted actor's first (a new epoch counts from zero), are stored.
+        let mut next = episode(4, 50);
+        next.actor = first.actor.clone();
+        assert!(matches!(r.insert(next), Insert::Stored { .. }));
+        let mut restarted = episode(0, 50);
+        restarted.actor.epoch = first.actor.epoch + 1;
+        assert!(matches!(r.insert(restarted), Insert::Stored { .. }));
     }
 
     #[test]

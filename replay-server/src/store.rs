@@ -140,7 +140,8 @@ pub(crate) mod tests {
             factor_dim: 4,
             latent_dim: 3,
             frames,
-            actions: (0..steps * 2).map(|i| (i / 2) as f32).collect(),
+            // The step over 1000: within the action bound of 1 for any test episode.
+            actions: (0..steps * 2).map(|i| (i / 2) as f32 / 1000.0).collect(),
             goal: vec![index as f32, -1.0],
             achieved: (0..states * 2)
                 .map(|i| if i % 2 == 0 { (i / 2) as f32 } else { 0.0 })

@@ -403,11 +403,15 @@ fn bad_messages_are_counted_and_dropped_while_the_replay_serves() {
     let mut old = episode(50).encode();
     old[4..6].copy_from_slice(&(PROTOCOL_VERSION - 1).to_le_bytes());
     publisher.put(old).wait().unwrap();
-    // Then two good episodes (100 transitions, the limiter's min_size).
+    // Then two good episodes (100 transitions, the limiter's min_size), and the second once more: a
+    // replayed message, dropped.
     publisher.put(episode(50).encode()).wait().unwrap();
-    publisher.put(episode(50).encode()).wait().unwrap();
+    let mut second = episode(50);
+    second.episode_index = 1;
+    publisher.put(second.encode()).wait().unwrap();
+    publisher.put(second.encode()).wait().unwrap();
     watch.wait_replay("100 transitions", |r| r.inserted_transitions >= 100);
-    watch.wait_replay("3 bad messages", |r| r.bad_messages >= 3);
+    watch.wait_replay("4 bad messages", |r| r.bad_messages >= 4);
     assert!(replay.running());
     let log = replay.log_text();
     let version_line = format!(
@@ -417,6 +421,7 @@ fn bad_messages_are_counted_and_dropped_while_the_replay_serves() {
     assert!(log.contains(&version_line), "{log}");
     assert!(log.contains("exceeds the limit"), "{log}");
     assert!(log.contains("not a wsc message"), "{log}");
+    assert!(log.contains("duplicated or replayed"), "{log}");
 
     // The server still serves: a current-version request gets a relabelled batch; an old-version
     // request is refused with both versions named.
@@ -450,6 +455,10 @@ fn bad_messages_are_counted_and_dropped_while_the_replay_serves() {
         SampleReply::Refused { reason } => assert!(reason.contains(&version_line), "{reason}"),
         other => panic!("expected a refusal, got {other:?}"),
     }
-    watch.wait_replay("4 bad messages", |r| r.bad_messages >= 4);
+    let stats = watch.wait_replay("5 bad messages", |r| r.bad_messages >= 5);
+    assert_eq!(
+        stats.inserted_transitions, 100,
+        "the replayed episode was not stored"
+    );
     assert!(replay.terminate(EXIT).success(), "{}", replay.log_text());
 }
