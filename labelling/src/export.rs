@@ -59,6 +59,7 @@ pub fn export(dir: &Path) -> Result<ExportSummary, LabellingError> {
     let names: Vec<String> = set.factors.iter().map(|f| f.name.clone()).collect();
     let journal = Journal::open(&journal_path, &set.id(), &names)?;
     let all = rows_from_journal(&journal, names.len());
+    let answered_rows = all.len();
     let (mut ordered, mut unordered) = (0, 0);
     let mut labellers = std::collections::BTreeSet::new();
     let rows: Vec<LabelRow> = all
@@ -82,7 +83,7 @@ pub fn export(dir: &Path) -> Result<ExportSummary, LabellingError> {
             }
         }
     }
-    let left_out = rows_from_journal(&journal, names.len()).len() - rows.len();
+    let left_out = answered_rows - rows.len();
     set.rows = rows;
     set.write(&dataset)?;
     Ok(ExportSummary {

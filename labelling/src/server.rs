@@ -61,6 +61,8 @@ struct Issued {
 
 struct State {
     set: LabelSet,
+    /// `set.id()`, hashed once: it covers every image.
+    dataset_id: String,
     journal: Journal,
     schedule: Schedule,
     issued: HashMap<String, Issued>,
@@ -165,6 +167,7 @@ impl LabelServer {
             token,
             state: State {
                 set,
+                dataset_id: id,
                 journal,
                 schedule,
                 issued: HashMap::new(),
@@ -306,7 +309,7 @@ impl State {
         });
         let (agreement, your_agreement) = self.schedule.agreement(labeller);
         Ok(StateView {
-            dataset: self.set.id(),
+            dataset: self.dataset_id.clone(),
             labeller: labeller.into(),
             question,
             answered_by_you: self.schedule.answered_by(labeller),
