@@ -8,7 +8,9 @@
 //! wsc label export --data data/mine
 //! wsc disentangle --data data/push3 --out models/push3 --iters 100000
 //! wsc encode --model models/push3 --data data/push3/eval.npz --out eval_latents.npy
-//! wsc router --listen tcp/127.0.0.1:7447
+//! wsc credentials init --dir runs/quick-1/credentials --run quick-1 --actor actor-0
+//! wsc router --credentials runs/quick-1/credentials/router
+//! wsc router --insecure --listen tcp/127.0.0.1:7447
 //! wsc monitor --run quick-1 --once
 //! wsc eval --run runs/push1 --goals 100
 //! wsc curves --run runs/push1-seed0 --run runs/push1-seed1 --out push1.png
@@ -52,6 +54,8 @@ enum Command {
     Monitor(commands::monitor::Args),
     /// Run the zenoh router that a run's processes connect to.
     Router(commands::router::Args),
+    /// A run's certificate authority and its processes' certificates (mutual TLS, access control).
+    Credentials(commands::credentials::Args),
     /// Evaluate a run's policy on held-out goal images (true goal distance) and plot its curve.
     Eval(commands::eval::Args),
     /// Learning curves of several runs of one task in one figure, seeds of a method as a mean with
@@ -91,6 +95,7 @@ fn writes_only_files_and_text(command: &Command) -> bool {
             | Command::Encode(_)
             | Command::Eval(_)
             | Command::Curves(_)
+            | Command::Credentials(_)
     )
 }
 
@@ -116,6 +121,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Encode(args) => commands::encode::run(args),
         Command::Monitor(args) => commands::monitor::run(args),
         Command::Router(args) => commands::router::run(args),
+        Command::Credentials(args) => commands::credentials::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::Curves(args) => commands::curves::run(args),
         Command::Bench(bench) => commands::bench::run(bench),

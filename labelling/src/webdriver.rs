@@ -31,6 +31,9 @@ fn err(what: impl std::fmt::Display) -> LabellingError {
 /// A headless Chromium session; the browser and its driver end when this is dropped.
 pub struct Browser {
     driver: Child,
+    /// The browser's profile and temporary files, removed on drop: Chromium leaves folders in the
+    /// temporary directory on every start otherwise.
+    scratch: PathBuf,
     base: String,
     session: String,
     agent: ureq::Agent,
@@ -66,8 +69,12 @@ impl Browser {
             .and_then(|l| l.local_addr())
             .map_err(err)?
             .port();
+        let scratch =
+            std::env::temp_dir().join(format!("wsc-chromium-{}-{port}", std::process::id()));
+        std::fs::create_dir_all(&scratch).map_err(LabellingError::io(&scratch))?;
         let driver = Command::new(&driver_path)
             .arg(format!("--port={port}"))
+            .env("TMPDIR", &scratch)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -78,6 +85,7 @@ impl Browser {
         let base = format!("http://127.0.0.1:{port}");
         let mut browser = Self {
             driver,
+            scratch,
             base,
             session: String::new(),
             agent,
@@ -104,8 +112,14 @@ impl Browser {
                 "browserName": "chrome",
                 "goog:chromeOptions": {
                     "binary": chromium,
+                    // No background networking: this machine's closed network refuses those
+                    // connections, and a test page needs none of them.
                     "args": ["--headless=new", "--no-sandbox", "--disable-gpu",
-                             "--disable-dev-shm-usage", format!("--window-size={width},{height}")]
+                             "--disable-dev-shm-usage", "--no-first-run",
+                             "--disable-background-networking", "--disable-component-update",
+                             "--disable-sync",
+                             format!("--user-data-dir={}", browser.scratch.join("profile").display()),
+                             format!("--window-size={width},{height}")]
                 }
             }}
         });
@@ -211,6 +225,7 @@ impl Drop for Browser {
         }
         let _ = self.driver.kill();
         let _ = self.driver.wait();
+        let _ = std::fs::remove_dir_all(&self.scratch);
     }
 }
 

@@ -5,6 +5,7 @@
 //! * [`declare`]: zenoh declarations whose errors name what was declared and on which key.
 //! * [`method`]: the run's method (WSC or RIG) and its goal prior.
 //! * [`query`]: one query, one decoded answer, with a timeout.
+//! * [`security`]: the run's certificate authority, its identities and the router's access control.
 //! * [`shutdown`]: SIGTERM/SIGINT as a flag that every loop polls, and sleeps that wake up for it.
 //! * [`stats`]: the typed stats every process publishes, its liveliness token, and the watcher that
 //!   reads them.
@@ -14,6 +15,7 @@ pub mod declare;
 pub mod method;
 pub mod network;
 pub mod query;
+pub mod security;
 pub mod shutdown;
 pub mod stats;
 pub mod waiting;

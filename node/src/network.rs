@@ -8,8 +8,15 @@ use std::time::Duration;
 use clap::Args;
 use zenoh::{Config, Session, Wait};
 
-/// The default meeting point on one machine (DESIGN section 4).
-pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+use wsc_proto::topics::Topics;
+
+use crate::security::{access_control, Credentials, Identity, IdentityFiles};
+
+/// The default meeting point on one machine (DESIGN section 4), mutual TLS.
+pub const DEFAULT_ENDPOINT: &str = "tls/127.0.0.1:7447";
+
+/// The default meeting point of an `--insecure` run.
+pub const DEFAULT_INSECURE_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
 #[derive(Debug, thiserror::Error)]
 pub enum NetworkError {
@@ -21,6 +28,17 @@ pub enum NetworkError {
         value: String,
         reason: String,
     },
+    #[error(
+        "no credentials: pass --credentials DIR (a folder from `wsc credentials`; deploy/compose \
+         makes them in runs/NAME/credentials), or --insecure for plain TCP on one trusted machine"
+    )]
+    NoCredentials,
+    #[error("{0}")]
+    Credentials(#[from] crate::security::SecurityError),
+    #[error("{dir} holds the credentials of {identity}, not of a router (router or edge.PREFIX)")]
+    NotARouter { dir: PathBuf, identity: Identity },
+    #[error("endpoint {endpoint}: {reason}")]
+    Endpoint { endpoint: String, reason: String },
     #[error(
         "could not open a zenoh session ({mode} to {endpoints}): {reason}; is `wsc router` (or \
          `deploy/compose up`) running there?"
@@ -63,7 +81,8 @@ pub struct NetworkArgs {
     /// A zenoh configuration file (json5 or yaml). The flags below override what it says.
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
-    /// Endpoint to connect to; repeatable. Default: tcp/127.0.0.1:7447 unless the config file sets one.
+    /// Endpoint to connect to; repeatable. Default: tls/127.0.0.1:7447 (tcp/... with --insecure) unless
+    /// the config file sets one.
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Vec<String>,
     /// Endpoint to listen on; repeatable (routers listen; clients normally do not).
@@ -72,21 +91,76 @@ pub struct NetworkArgs {
     /// How long to keep trying to reach the router at start, in seconds.
     #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
     pub connect_timeout: f64,
+    /// This process's credentials: a folder with ca.pem, cert.pem and key.pem from `wsc credentials`
+    /// (deploy/compose makes them in runs/NAME/credentials). Every link is then mutual TLS, and the
+    /// router grants the certificate's identity only what its role needs.
+    #[arg(long, value_name = "DIR", conflicts_with = "insecure")]
+    pub credentials: Option<PathBuf>,
+    /// Plain TCP, no authentication, no encryption: whoever reaches the endpoint can read and forge
+    /// every message. Only for a single trusted machine.
+    #[arg(long)]
+    pub insecure: bool,
+}
+
+/// How a process's links are secured.
+enum Security {
+    Tls(IdentityFiles),
+    Insecure,
+    /// A zenoh configuration file given without either flag: the file says.
+    FromFile,
 }
 
 impl NetworkArgs {
-    /// Loopback client of the default endpoint (for tests and tools).
-    pub fn client_of(endpoint: &str) -> Self {
+    /// A plain-TCP client of `endpoint` (tests and benchmarks on loopback).
+    pub fn insecure_client_of(endpoint: &str) -> Self {
         Self {
             zenoh_config: None,
             connect: vec![endpoint.to_string()],
             listen: Vec::new(),
             connect_timeout: 30.0,
+            credentials: None,
+            insecure: true,
+        }
+    }
+
+    /// A mutual-TLS client of `endpoint` holding the credentials in `dir`.
+    pub fn client_with(endpoint: &str, dir: &std::path::Path) -> Self {
+        Self {
+            credentials: Some(dir.to_path_buf()),
+            insecure: false,
+            ..Self::insecure_client_of(endpoint)
+        }
+    }
+
+    fn security(&self) -> Result<Security, NetworkError> {
+        match (&self.credentials, self.insecure) {
+            (Some(dir), _) => Ok(Security::Tls(IdentityFiles::open(dir)?)),
+            (None, true) => Ok(Security::Insecure),
+            (None, false) if self.zenoh_config.is_some() => Ok(Security::FromFile),
+            (None, false) => Err(NetworkError::NoCredentials),
+        }
+    }
+
+    /// This process's identity files, when it has `--credentials`.
+    pub fn identity_files(&self) -> Result<Option<IdentityFiles>, NetworkError> {
+        Ok(match self.security()? {
+            Security::Tls(files) => Some(files),
+            _ => None,
+        })
+    }
+
+    /// Where a process meets the network when no endpoint is given.
+    pub fn default_endpoint(&self) -> &'static str {
+        if self.insecure {
+            DEFAULT_INSECURE_ENDPOINT
+        } else {
+            DEFAULT_ENDPOINT
         }
     }
 
     /// The zenoh configuration for a process in `mode`.
     pub fn config(&self, mode: Mode) -> Result<Config, NetworkError> {
+        let security = self.security()?;
         let mut config = match &self.zenoh_config {
             Some(path) => Config::from_file(path).map_err(|e| NetworkError::ConfigFile {
                 path: path.clone(),
@@ -102,7 +176,29 @@ impl NetworkArgs {
         set(&mut config, "mode", &json_string(mode.as_str()))?;
         let mut connect = self.connect.clone();
         if connect.is_empty() && self.zenoh_config.is_none() && mode == Mode::Client {
-            connect.push(DEFAULT_ENDPOINT.to_string());
+            connect.push(self.default_endpoint().to_string());
+        }
+        let scheme = match &security {
+            Security::Tls(_) => Some("tls/"),
+            Security::Insecure => Some("tcp/"),
+            Security::FromFile => None,
+        };
+        if let Some(scheme) = scheme {
+            for endpoint in connect.iter().chain(&self.listen) {
+                if !endpoint.starts_with(scheme) {
+                    return Err(NetworkError::Endpoint {
+                        endpoint: endpoint.clone(),
+                        reason: if self.insecure {
+                            "an --insecure process uses tcp/HOST:PORT endpoints".into()
+                        } else {
+                            "with --credentials every endpoint is tls/HOST:PORT (mutual TLS)".into()
+                        },
+                    });
+                }
+            }
+        }
+        if let Security::Tls(files) = &security {
+            set_tls(&mut config, files)?;
         }
         if !connect.is_empty() {
             set(&mut config, "connect/endpoints", &json_list(&connect))?;
@@ -119,13 +215,57 @@ impl NetworkArgs {
         Ok(config)
     }
 
+    /// A router's configuration: with credentials, mutual TLS and the run's access control, built
+    /// from the identities issued in the credentials folder above this router's (an edge router's
+    /// bundle holds its own). Returns the identities admitted.
+    pub fn router_config(&self) -> Result<(Config, Vec<Identity>), NetworkError> {
+        let mut config = self.config(Mode::Router)?;
+        let Some(files) = self.identity_files()? else {
+            return Ok((config, Vec::new()));
+        };
+        let identity = files.identity()?;
+        if !identity.is_router() {
+            return Err(NetworkError::NotARouter {
+                dir: files.dir.clone(),
+                identity,
+            });
+        }
+        let root = files.root().unwrap_or(std::path::Path::new("."));
+        let credentials = Credentials::open(root)?;
+        let topics = Topics::new(credentials.run()).map_err(|e| NetworkError::Setting {
+            key: "run".into(),
+            value: credentials.run().into(),
+            reason: e.to_string(),
+        })?;
+        let mut identities = credentials.identities()?;
+        // An edge router's bundle has no `router` folder; the main router it connects to is admitted
+        // by name all the same (its certificate is checked against the run's CA).
+        if !identities.contains(&Identity::Router) {
+            identities.push(Identity::Router);
+        }
+        let acl = access_control(&topics, &identities);
+        set(&mut config, "access_control", &acl.to_string())?;
+        Ok((config, identities))
+    }
+
     /// Opens the session, logging where it connects.
     pub fn open(&self, mode: Mode) -> Result<Session, NetworkError> {
         let config = self.config(mode)?;
+        self.open_with(mode, config)
+    }
+
+    /// Opens a session with `config` (from [`NetworkArgs::config`], amended by the caller).
+    pub fn open_with(&self, mode: Mode, config: Config) -> Result<Session, NetworkError> {
+        if self.insecure {
+            tracing::warn!(
+                "--insecure: plain TCP, no authentication or encryption; whoever reaches the \
+                 endpoint can read and forge every message of the run"
+            );
+        }
         let endpoints = if self.connect.is_empty() && self.listen.is_empty() {
             match &self.zenoh_config {
                 Some(p) => format!("the endpoints in {}", p.display()),
-                None if mode == Mode::Client => DEFAULT_ENDPOINT.to_string(),
+                None if mode == Mode::Client => self.default_endpoint().to_string(),
                 None => "no endpoint".to_string(),
             }
         } else {
@@ -140,6 +280,40 @@ impl NetworkArgs {
             reason: e.to_string(),
         })
     }
+}
+
+/// Mutual TLS with `files`: the process's certificate both when it connects and when it listens, peers
+/// checked against the run's CA, no other link protocol.
+fn set_tls(config: &mut Config, files: &IdentityFiles) -> Result<(), NetworkError> {
+    let path = |p: PathBuf| json_string(&p.to_string_lossy());
+    set(config, "transport/link/protocols", r#"["tls"]"#)?;
+    set(
+        config,
+        "transport/link/tls/root_ca_certificate",
+        &path(files.ca()),
+    )?;
+    set(
+        config,
+        "transport/link/tls/listen_certificate",
+        &path(files.cert()),
+    )?;
+    set(
+        config,
+        "transport/link/tls/listen_private_key",
+        &path(files.key()),
+    )?;
+    set(
+        config,
+        "transport/link/tls/connect_certificate",
+        &path(files.cert()),
+    )?;
+    set(
+        config,
+        "transport/link/tls/connect_private_key",
+        &path(files.key()),
+    )?;
+    set(config, "transport/link/tls/enable_mtls", "true")?;
+    Ok(())
 }
 
 fn set(config: &mut Config, key: &str, value: &str) -> Result<(), NetworkError> {

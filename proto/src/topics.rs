@@ -144,6 +144,83 @@ impl Topics {
         check_segment("process id", id)?;
         Ok(format!("{}/alive/{role}/{id}", self.prefix))
     }
+
+    /// `wsc/<run>/alive/**`: every liveliness token of the run.
+    pub fn all_alive(&self) -> String {
+        format!("{}/alive/**", self.prefix)
+    }
+
+    /// `wsc/<run>/**`: every key of the run.
+    pub fn everything(&self) -> String {
+        format!("{}/**", self.prefix)
+    }
+
+    /// `wsc/<run>/stats/<role>/*`: the stats of every process of one role.
+    pub fn stats_of(&self, role: Role) -> String {
+        format!("{}/stats/{role}/*", self.prefix)
+    }
+
+    /// `wsc/<run>/alive/<role>/*`: the liveliness tokens of every process of one role.
+    pub fn alive_of(&self, role: Role) -> String {
+        format!("{}/alive/{role}/*", self.prefix)
+    }
+
+    /// The episode, stats and liveliness keys of the actors in `actors`, as key expressions.
+    pub fn actor_keys(&self, actors: &ActorSet) -> [String; 3] {
+        let id = actors.key_chunk();
+        [
+            format!("{}/episodes/{id}", self.prefix),
+            format!("{}/stats/{}/{id}", self.prefix, Role::Actor),
+            format!("{}/alive/{}/{id}", self.prefix, Role::Actor),
+        ]
+    }
+}
+
+/// Which actor ids a credential covers.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum ActorSet {
+    /// One actor.
+    One(String),
+    /// Every actor of one machine: ids `actor-<prefix>-<anything>`, as `deploy/compose actors` names them.
+    Machine(String),
+}
+
+impl ActorSet {
+    /// A checked set: ids and prefixes use the key alphabet.
+    pub fn new_one(id: &str) -> Result<Self, KeyError> {
+        check_segment("actor id", id)?;
+        Ok(Self::One(id.to_string()))
+    }
+
+    pub fn new_machine(prefix: &str) -> Result<Self, KeyError> {
+        check_segment("machine prefix", prefix)?;
+        Ok(Self::Machine(prefix.to_string()))
+    }
+
+    /// The id an actor of machine `prefix` gets for its `index`-th process.
+    pub fn machine_actor_id(prefix: &str, index: usize) -> String {
+        format!("actor-{prefix}-{index}")
+    }
+
+    /// Whether `id` is in the set.
+    pub fn contains(&self, id: &str) -> bool {
+        match self {
+            Self::One(one) => one == id,
+            Self::Machine(prefix) => id
+                .strip_prefix("actor-")
+                .and_then(|rest| rest.strip_prefix(prefix.as_str()))
+                .and_then(|rest| rest.strip_prefix('-'))
+                .is_some_and(|tail| !tail.is_empty()),
+        }
+    }
+
+    /// The key chunk that matches exactly the ids of the set (zenoh's `$*` matches within a chunk).
+    fn key_chunk(&self) -> String {
+        match self {
+            Self::One(id) => id.clone(),
+            Self::Machine(prefix) => format!("actor-{prefix}-$*"),
+        }
+    }
 }
 
 /// A key segment may not contain zenoh's separators or wildcards (`/ * $ ? #`), so we allow a plain
@@ -205,6 +282,28 @@ mod tests {
             t.alive(Role::Actor, "a3").unwrap(),
             "wsc/exp-1/alive/actor/a3"
         );
+    }
+
+    #[test]
+    fn an_actor_set_covers_its_own_ids_only() {
+        let t = Topics::new("r").unwrap();
+        let one = ActorSet::new_one("actor-0").unwrap();
+        assert_eq!(
+            t.actor_keys(&one),
+            [
+                "wsc/r/episodes/actor-0",
+                "wsc/r/stats/actor/actor-0",
+                "wsc/r/alive/actor/actor-0"
+            ]
+        );
+        assert!(one.contains("actor-0") && !one.contains("actor-01"));
+        let machine = ActorSet::new_machine("gpu1").unwrap();
+        assert_eq!(t.actor_keys(&machine)[0], "wsc/r/episodes/actor-gpu1-$*");
+        assert!(machine.contains(&ActorSet::machine_actor_id("gpu1", 3)));
+        for other in ["actor-gpu1", "actor-gpu1-", "actor-gpu10-1", "gpu1-1"] {
+            assert!(!machine.contains(other), "{other}");
+        }
+        assert!(ActorSet::new_machine("a/b").is_err());
     }
 
     #[test]

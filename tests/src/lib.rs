@@ -254,10 +254,17 @@ pub struct StatsWatch {
 }
 
 impl StatsWatch {
+    /// A plain-TCP client of `endpoint`.
     pub fn connect(endpoint: &str, run: &str) -> Self {
-        let session = wsc_node::network::NetworkArgs::client_of(endpoint)
-            .open(Mode::Client)
-            .expect("test client session");
+        Self::connect_with(
+            &wsc_node::network::NetworkArgs::insecure_client_of(endpoint),
+            run,
+        )
+    }
+
+    /// A client with `network`'s endpoint and credentials.
+    pub fn connect_with(network: &wsc_node::network::NetworkArgs, run: &str) -> Self {
+        let session = network.open(Mode::Client).expect("test client session");
         let topics = wsc_proto::topics::Topics::new(run).unwrap();
         let watcher = StatsWatcher::subscribe(&session, Some(&topics)).expect("stats watcher");
         Self { session, watcher }

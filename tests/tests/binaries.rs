@@ -17,6 +17,8 @@ fn service_binaries_document_their_flags() {
                 "--goals",
                 "--config",
                 "--connect",
+                "--credentials",
+                "--insecure",
             ][..],
         ),
         (

@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use wsc_node::network::NetworkArgs;
 use wsc_proto::codec::{MessageKind, HEADER_LEN, MAGIC};
 use wsc_proto::messages::{ActorId, Episode, SampleKind, SampleReply, SampleRequest, IMAGE_BYTES};
 use wsc_proto::topics::Role;
@@ -49,9 +50,12 @@ struct Run {
     endpoint: String,
     root: PathBuf,
     config: PathBuf,
+    /// The run's credentials folder (`wsc credentials init`); `None`: an `--insecure` run.
+    credentials: Option<PathBuf>,
 }
 
 impl Run {
+    /// A plain-TCP run (`--insecure`).
     fn new(root: &Path, run: &str) -> Self {
         Self::with_config(root, run, CONFIG)
     }
@@ -65,16 +69,56 @@ impl Run {
             endpoint: format!("tcp/127.0.0.1:{}", free_port()),
             root: root.to_path_buf(),
             config,
+            credentials: None,
         }
     }
 
-    fn common(&self) -> Vec<String> {
-        vec![
+    /// A run as compose starts it: mutual TLS, a certificate per process, the router's access control.
+    fn secure(root: &Path, run: &str, actors: &[&str]) -> Self {
+        let mut r = Self::new(root, run);
+        let credentials = root.join("credentials");
+        let mut args = vec!["credentials", "init", "--dir"];
+        let dir = credentials.to_str().unwrap().to_string();
+        args.push(&dir);
+        args.extend(["--run", run]);
+        for id in actors {
+            args.extend(["--actor", id]);
+        }
+        wsc_tests::wsc(&args);
+        r.endpoint = r.endpoint.replace("tcp/", "tls/");
+        r.credentials = Some(credentials);
+        r
+    }
+
+    /// The flags that give a process `identity` (`--insecure` in a plain run).
+    fn identity(&self, identity: &str) -> Vec<String> {
+        match &self.credentials {
+            Some(dir) => vec![
+                "--credentials".into(),
+                dir.join(identity).to_str().unwrap().into(),
+            ],
+            None => vec!["--insecure".into()],
+        }
+    }
+
+    fn common(&self, identity: &str) -> Vec<String> {
+        let mut args = vec![
             "--run".into(),
             self.run.clone(),
             "--connect".into(),
             self.endpoint.clone(),
-        ]
+        ];
+        args.extend(self.identity(identity));
+        args
+    }
+
+    /// The test's own client: the monitor's identity in a secure run.
+    fn watch(&self) -> StatsWatch {
+        let network = match &self.credentials {
+            Some(dir) => NetworkArgs::client_with(&self.endpoint, &dir.join("monitor")),
+            None => NetworkArgs::insecure_client_of(&self.endpoint),
+        };
+        StatsWatch::connect_with(&network, &self.run)
     }
 
     fn path(&self, p: &str) -> String {
@@ -89,7 +133,11 @@ impl Run {
         let p = self.spawn(
             "router",
             "wsc",
-            &["router".into(), "--listen".into(), self.endpoint.clone()],
+            &[
+                ["router".into(), "--listen".into(), self.endpoint.clone()].to_vec(),
+                self.identity("router"),
+            ]
+            .concat(),
         );
         let port: u16 = self.endpoint.rsplit(':').next().unwrap().parse().unwrap();
         wait_until("the router to listen", Duration::from_secs(20), || {
@@ -99,7 +147,7 @@ impl Run {
     }
 
     fn replay(&self) -> Process {
-        let mut args = self.common();
+        let mut args = self.common("replay");
         args.extend([
             "--config".into(),
             self.config.to_str().unwrap().into(),
@@ -110,7 +158,7 @@ impl Run {
     }
 
     fn learner(&self, p1: &Phase1) -> Process {
-        let mut args = self.common();
+        let mut args = self.common("learner");
         args.extend([
             "--config".into(),
             self.config.to_str().unwrap().into(),
@@ -123,7 +171,7 @@ impl Run {
     }
 
     fn actor(&self, id: &str, p1: &Phase1) -> Process {
-        let mut args = self.common();
+        let mut args = self.common(&format!("actor.{id}"));
         args.extend([
             "--id".into(),
             id.into(),
@@ -163,9 +211,10 @@ fn number_after(text: &str, key: &str) -> Option<u64> {
 fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let p1 = Phase1::make(&dir.path().join("phase1"));
-    let r = Run::new(dir.path(), "itest");
+    // Secured as compose runs it: every ACL rule the loop needs is exercised here.
+    let r = Run::secure(dir.path(), "itest", &["actor-0", "actor-1"]);
     let mut router = r.router();
-    let watch = StatsWatch::connect(&r.endpoint, &r.run);
+    let watch = r.watch();
     let mut replay = r.replay();
     let mut learner = r.learner(&p1);
     let mut a0 = r.actor("actor-0", &p1);
@@ -281,11 +330,11 @@ fn a_rig_run_trains_on_vae_goals_and_evaluates() {
         &format!("method = \"rig\"\n{CONFIG}"),
     );
     let mut router = r.router();
-    let watch = StatsWatch::connect(&r.endpoint, &r.run);
+    let watch = r.watch();
     let mut replay = r.replay();
     let mut learner = r.learner(&p1);
     // A RIG actor needs no disentangled encoder.
-    let mut args = r.common();
+    let mut args = r.common("actor.rig-0");
     args.extend(["--id", "rig-0", "--config", r.config.to_str().unwrap()].map(String::from));
     args.extend(["--state-dir".into(), r.path("actors")]);
     args.extend(p1.actor_args().into_iter().skip(2));
@@ -383,7 +432,7 @@ fn bad_messages_are_counted_and_dropped_while_the_replay_serves() {
     let dir = tempfile::tempdir().unwrap();
     let r = Run::new(dir.path(), "badinput");
     let _router = r.router();
-    let watch = StatsWatch::connect(&r.endpoint, &r.run);
+    let watch = r.watch();
     let mut replay = r.replay();
     watch.wait_replay("that it is up", |_| true);
     let session = &watch.session;

@@ -13,7 +13,12 @@ fn stats_are_json_that_the_monitor_and_python_zenoh_read() {
     let mut router = Process::spawn(
         "router",
         "wsc",
-        &["router".into(), "--listen".into(), endpoint.clone()],
+        &[
+            "router".into(),
+            "--insecure".into(),
+            "--listen".into(),
+            endpoint.clone(),
+        ],
         logs,
     );
     let port: u16 = endpoint.rsplit(':').next().unwrap().parse().unwrap();
@@ -28,6 +33,7 @@ fn stats_are_json_that_the_monitor_and_python_zenoh_read() {
             "mon".into(),
             "--connect".into(),
             endpoint.clone(),
+            "--insecure".into(),
             "--state-dir".into(),
             dir.path().join("state").to_str().unwrap().into(),
         ],
@@ -59,7 +65,15 @@ fn stats_are_json_that_the_monitor_and_python_zenoh_read() {
 
     // `wsc monitor --once` shows the live replay with its limiter state.
     let out = Command::new(workspace_binary("wsc"))
-        .args(["monitor", "--run", "mon", "--once", "--connect", &endpoint])
+        .args([
+            "monitor",
+            "--run",
+            "mon",
+            "--once",
+            "--insecure",
+            "--connect",
+            &endpoint,
+        ])
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
@@ -87,6 +101,7 @@ fn stats_are_json_that_the_monitor_and_python_zenoh_read() {
             "--once",
             "--window",
             "0.5",
+            "--insecure",
             "--connect",
             &endpoint,
         ])

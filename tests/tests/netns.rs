@@ -122,7 +122,7 @@ fn actors_in_another_namespace_join_the_run_through_their_router() {
         ]),
         logs,
     );
-    let net = |endpoint: &str| s(&["--run", "netns", "--connect", endpoint]);
+    let net = |endpoint: &str| s(&["--run", "netns", "--insecure", "--connect", endpoint]);
     let mut replay_args = net(&main_endpoint);
     replay_args.extend(s(&["--config", &config, "--state-dir", &path("replay")]));
     let _replay = Process::spawn_in(main, "replay", "wsc-replay", &replay_args, logs);
@@ -171,7 +171,14 @@ fn actors_in_another_namespace_join_the_run_through_their_router() {
             .args(["netns", "exec", &ns.main])
             .arg(workspace_binary("wsc"))
             .args([
-                "monitor", "--run", "netns", "--once", "--json", "--window", "1.5",
+                "monitor",
+                "--run",
+                "netns",
+                "--once",
+                "--json",
+                "--window",
+                "1.5",
+                "--insecure",
             ])
             .arg("--connect")
             .arg(&main_endpoint)

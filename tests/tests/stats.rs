@@ -19,18 +19,23 @@ fn forged_malformed_and_foreign_records_are_counted_and_dropped() {
     let mut router = Process::spawn(
         "router",
         "wsc",
-        &["router".into(), "--listen".into(), endpoint.clone()],
+        &[
+            "router".into(),
+            "--insecure".into(),
+            "--listen".into(),
+            endpoint.clone(),
+        ],
         dir.path(),
     );
     wait_until("the router", Duration::from_secs(20), || {
         std::net::TcpStream::connect(("127.0.0.1", port)).ok()
     });
     let topics = Topics::new("hostile").unwrap();
-    let reader = NetworkArgs::client_of(&endpoint)
+    let reader = NetworkArgs::insecure_client_of(&endpoint)
         .open(Mode::Client)
         .unwrap();
     let watcher = StatsWatcher::subscribe(&reader, Some(&topics)).unwrap();
-    let writer = NetworkArgs::client_of(&endpoint)
+    let writer = NetworkArgs::insecure_client_of(&endpoint)
         .open(Mode::Client)
         .unwrap();
     let put = |key: String, bytes: Vec<u8>| writer.put(key, bytes).wait().unwrap();

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod credentials;
 pub mod curves;
 pub mod dataset;
 pub mod disentangle;

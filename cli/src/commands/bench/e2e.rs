@@ -386,6 +386,7 @@ fn measure_one(
             s(&args.config),
             "--connect".into(),
             endpoint.clone(),
+            "--insecure".into(),
         ];
         v.extend_from_slice(extra);
         v
@@ -395,16 +396,21 @@ fn measure_one(
     procs.spawn(
         "router",
         &bin.join("wsc"),
-        &["router".into(), "--listen".into(), endpoint.clone()],
+        &[
+            "router".into(),
+            "--insecure".into(),
+            "--listen".into(),
+            endpoint.clone(),
+        ],
         &logs,
     )?;
     super::loopback::wait_for_router(port)?;
-    let session = NetworkArgs::client_of(&endpoint).open(Mode::Client)?;
+    let session = NetworkArgs::insecure_client_of(&endpoint).open(Mode::Client)?;
     let topics = Topics::new(&run)?;
     let watcher = StatsWatcher::subscribe(&session, Some(&topics))?;
 
     let mut services = Services::new();
-    let network = NetworkArgs::client_of(&endpoint);
+    let network = NetworkArgs::insecure_client_of(&endpoint);
     let replay = ReplayOptions {
         run: run.clone(),
         task: args.task.clone(),

@@ -52,7 +52,7 @@ fn start_router() -> anyhow::Result<(RouterChild, String)> {
     let (port, endpoint) = super::loopback::loopback_endpoint()?;
     let exe = std::env::current_exe().context("locating the wsc binary")?;
     let child = Command::new(exe)
-        .args(["router", "--listen", &endpoint])
+        .args(["router", "--insecure", "--listen", &endpoint])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -183,8 +183,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // An actor infers on one thread; the installs here copy tensors on one too.
     tch::set_num_threads(1);
     let (_router, endpoint) = start_router()?;
-    let learner = NetworkArgs::client_of(&endpoint).open(Mode::Client)?;
-    let actor = NetworkArgs::client_of(&endpoint).open(Mode::Client)?;
+    let learner = NetworkArgs::insecure_client_of(&endpoint).open(Mode::Client)?;
+    let actor = NetworkArgs::insecure_client_of(&endpoint).open(Mode::Client)?;
     println!(
         "policy broadcast, learner -> wsc router -> actor on loopback, {} timed rounds per size \
          (ping-pong), milliseconds: median / p95",
