@@ -355,7 +355,7 @@ fn a_rig_run_trains_on_vae_goals_and_evaluates() {
     // An actor started with a WSC configuration refuses the RIG policy (another input size) and so
     // never sends an episode (the replay would drop its 2-number goals too: a unit test shows it).
     let wsc = Run::with_config(&dir.path().join("wsc"), "rigtest", CONFIG);
-    let mut args = r.common();
+    let mut args = r.common("actor.wsc-0");
     args.extend(["--id", "wsc-0", "--config", wsc.config.to_str().unwrap()].map(String::from));
     args.extend(["--state-dir".into(), r.path("actors")]);
     args.extend(p1.actor_args());
