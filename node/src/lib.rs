@@ -3,6 +3,7 @@
 //!
 //! * [`network`]: zenoh endpoints from flags or a zenoh config file, multicast scouting off by default.
 //! * [`declare`]: zenoh declarations whose errors name what was declared and on which key.
+//! * [`log_limit`]: a burst of log lines per window for bad network input, then a count.
 //! * [`method`]: the run's method (WSC or RIG) and its goal prior.
 //! * [`query`]: one query, one decoded answer, with a timeout.
 //! * [`security`]: the run's certificate authority, its identities and the router's access control.
@@ -12,6 +13,7 @@
 //! * [`waiting`]: rate-limited "still waiting for X" log lines, so no wait is silent.
 
 pub mod declare;
+pub mod log_limit;
 pub mod method;
 pub mod network;
 pub mod query;

@@ -15,6 +15,9 @@ use crate::security::{access_control, Credentials, Identity, IdentityFiles};
 /// The default meeting point on one machine (DESIGN section 4), mutual TLS.
 pub const DEFAULT_ENDPOINT: &str = "tls/127.0.0.1:7447";
 
+/// What zenoh adds to a payload in one message, at most, as far as the receive cap is concerned.
+const ZENOH_FRAMING_BYTES: u64 = 64 * 1024;
+
 /// The default meeting point of an `--insecure` run.
 pub const DEFAULT_INSECURE_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
@@ -206,6 +209,13 @@ impl NetworkArgs {
         if !self.listen.is_empty() {
             set(&mut config, "listen/endpoints", &json_list(&self.listen))?;
         }
+        // No peer makes this process reassemble a message larger than any wsc message (zenoh's
+        // default is 1 GiB), with room for zenoh's own framing of it (key, encoding, timestamps).
+        set(
+            &mut config,
+            "transport/link/rx/max_message_size",
+            &(wsc_proto::messages::MAX_WIRE_BYTES + ZENOH_FRAMING_BYTES).to_string(),
+        )?;
         let timeout_ms = (self.connect_timeout * 1000.0).round().max(0.0) as i64;
         set(
             &mut config,

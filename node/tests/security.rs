@@ -368,3 +368,46 @@ fn an_edge_router_carries_its_machines_actors_and_only_theirs() {
         b"pulled"
     );
 }
+
+#[test]
+fn a_message_larger_than_any_wsc_message_is_not_delivered() {
+    let run = Run::start();
+    let actor = run.client("actor.actor-0");
+    let replay = run.client("replay");
+    let episodes = replay
+        .declare_subscriber(run.topics.all_episodes())
+        .wait()
+        .unwrap();
+    settle();
+    let key = run.topics.episodes("actor-0").unwrap();
+    let cap = wsc_proto::messages::MAX_WIRE_BYTES as usize;
+    for (size, tag) in [(cap + 1024 * 1024, b'x'), (cap, b'y')] {
+        actor
+            .put(&key, vec![tag; size])
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .wait()
+            .unwrap();
+    }
+    let got = {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let mut sizes = Vec::new();
+        while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+            match episodes.recv_timeout(left) {
+                Ok(Some(sample)) => {
+                    let bytes = sample.payload().to_bytes();
+                    sizes.push((bytes.len(), bytes[0]));
+                    if bytes[0] == b'y' {
+                        break;
+                    }
+                }
+                _ => break,
+            }
+        }
+        sizes
+    };
+    assert_eq!(
+        got,
+        vec![(cap, b'y')],
+        "only the message at the cap arrives"
+    );
+}

@@ -12,6 +12,10 @@ pub const IMAGE_BYTES: usize = IMAGE_SIZE * IMAGE_SIZE * 3;
 
 const MIB: u64 = 1024 * 1024;
 
+/// The largest message any kind may be on the wire (its header included). zenoh's receive buffer is
+/// capped at this (`wsc_node::network`), so no peer can make a process reassemble more.
+pub const MAX_WIRE_BYTES: u64 = 64 * MIB + crate::codec::HEADER_LEN as u64;
+
 /// Who produced a message: an actor's stable id plus an epoch that grows each time the process restarts,
 /// so the replay server can tell a restarted actor's episodes from stale duplicates.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]

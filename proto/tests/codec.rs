@@ -344,3 +344,18 @@ fn huge_finite_values_and_non_finite_batch_actions_are_invalid() {
         ));
     }
 }
+
+#[test]
+fn every_kind_fits_under_the_wire_cap() {
+    let largest = [
+        Episode::MAX_BODY_BYTES,
+        SampleRequest::MAX_BODY_BYTES,
+        SampleReply::MAX_BODY_BYTES,
+        Admission::MAX_BODY_BYTES,
+        Weights::MAX_BODY_BYTES,
+    ]
+    .into_iter()
+    .max()
+    .unwrap();
+    assert_eq!(largest + HEADER_LEN as u64, MAX_WIRE_BYTES);
+}

@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use wsc_node::declare::declared;
+use wsc_node::log_limit::LogLimit;
 use wsc_node::network::Mode;
 use wsc_node::shutdown::Shutdown;
 use wsc_node::stats::StatsPublisher;
@@ -114,6 +115,7 @@ fn serve_on(
 
     thread::scope(|scope| -> anyhow::Result<()> {
         scope.spawn(|| {
+            let mut bad_log = LogLimit::new("dropped episodes");
             while !shutdown.requested() {
                 let Ok(Some(sample)) = episodes.recv_timeout(POLL) else {
                     continue;
@@ -125,22 +127,26 @@ fn serve_on(
                         let from = format!("{} epoch {} #{}", e.actor.id, e.actor.epoch, e.episode_index);
                         match lock(&replay).insert(e) {
                             Insert::Stored { .. } => tracing::debug!("stored episode {from}"),
-                            Insert::Stale { lag } => tracing::warn!(
+                            Insert::Stale { lag } => bad_log.warn(format_args!(
                                 "dropped episode {from}: its policy is {lag} updates behind the learner"
-                            ),
+                            )),
                             Insert::Refused(reason) => {
-                                tracing::warn!("dropped episode on {key}: {reason}")
+                                bad_log.warn(format_args!("dropped episode on {key}: {reason}"))
                             }
                         }
                     }
                     Err(e) => {
                         lock(&replay).count_bad_message();
-                        tracing::warn!("dropped a bad message on {key} ({} bytes): {e}", bytes.len());
+                        bad_log.warn(format_args!(
+                            "dropped a bad message on {key} ({} bytes): {e}",
+                            bytes.len()
+                        ));
                     }
                 }
             }
         });
         scope.spawn(|| {
+            let mut bad_log = LogLimit::new("bad sample requests");
             while !shutdown.requested() {
                 let Ok(Some(query)) = samples.recv_timeout(POLL) else {
                     continue;
@@ -152,7 +158,7 @@ fn serve_on(
                     Some(Ok(request)) => lock(&replay).sample(&request),
                     Some(Err(e)) => {
                         lock(&replay).count_bad_message();
-                        tracing::warn!("refused a bad sample request: {e}");
+                        bad_log.warn(format_args!("refused a bad sample request: {e}"));
                         SampleReply::Refused {
                             reason: e.to_string(),
                         }

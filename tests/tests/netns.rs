@@ -1,7 +1,10 @@
 //! Actors on "another machine": the replay, learner and main router run in one network namespace, an
 //! edge router and an actor in another, joined only by a veth pair with link-local addresses
 //! (169.254.0.0/16), so nothing leaves this machine. Episodes must flow one way and weights the other,
-//! through the router-per-machine topology of `deploy/zenoh/`.
+//! through the router-per-machine topology of `deploy/zenoh/`, secured as compose secures it: the main
+//! machine's processes hold the run's certificates, the other machine a bundle (`wsc credentials
+//! bundle`) whose edge identity its router and actor share, and every link is mutual TLS, the one
+//! between the machines included.
 
 use std::process::Command;
 use std::time::Duration;
@@ -101,11 +104,35 @@ fn actors_in_another_namespace_join_the_run_through_their_router() {
     let config = config.to_str().unwrap().to_string();
     let logs = dir.path();
     let port = free_port();
-    let main_endpoint = format!("tcp/{main_addr}:{port}");
-    let edge_endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let main_endpoint = format!("tls/{main_addr}:{port}");
+    let edge_endpoint = format!("tls/127.0.0.1:{}", free_port());
     let repo = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
     let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
     let path = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
+
+    let credentials = path("credentials");
+    let bundle = path("bundle-far");
+    wsc_tests::wsc(&[
+        "credentials",
+        "init",
+        "--dir",
+        &credentials,
+        "--run",
+        "netns",
+        "--host",
+        &main_addr,
+    ]);
+    wsc_tests::wsc(&[
+        "credentials",
+        "bundle",
+        "--dir",
+        &credentials,
+        "--machine",
+        "far",
+        "--out",
+        &bundle,
+    ]);
+    let identity = |dir: &str, name: &str| s(&["--credentials", &format!("{dir}/{name}")]);
 
     let main = Some(ns.main.as_str());
     let edge = Some(ns.edge.as_str());
@@ -119,12 +146,15 @@ fn actors_in_another_namespace_join_the_run_through_their_router() {
             &format!("{repo}/deploy/zenoh/router-main.json5"),
             "--listen",
             &main_endpoint,
+            "--credentials",
+            &format!("{credentials}/router"),
         ]),
         logs,
     );
-    let net = |endpoint: &str| s(&["--run", "netns", "--insecure", "--connect", endpoint]);
+    let net = |endpoint: &str| s(&["--run", "netns", "--connect", endpoint]);
     let mut replay_args = net(&main_endpoint);
     replay_args.extend(s(&["--config", &config, "--state-dir", &path("replay")]));
+    replay_args.extend(identity(&credentials, "replay"));
     let _replay = Process::spawn_in(main, "replay", "wsc-replay", &replay_args, logs);
     let mut learner_args = net(&main_endpoint);
     learner_args.extend(s(&[
@@ -135,6 +165,7 @@ fn actors_in_another_namespace_join_the_run_through_their_router() {
         "--out",
         &path("learner"),
     ]));
+    learner_args.extend(identity(&credentials, "learner"));
     let _learner = Process::spawn_in(main, "learner", "wsc-learner", &learner_args, logs);
 
     let _edge_router = Process::spawn_in(
@@ -149,20 +180,23 @@ fn actors_in_another_namespace_join_the_run_through_their_router() {
             &edge_endpoint,
             "--connect",
             &main_endpoint,
+            "--credentials",
+            &format!("{bundle}/edge.far"),
         ]),
         logs,
     );
     let mut actor_args = net(&edge_endpoint);
+    actor_args.extend(identity(&bundle, "edge.far"));
     actor_args.extend(s(&[
         "--id",
-        "far-0",
+        "actor-far-0",
         "--config",
         &config,
         "--state-dir",
         &path("actors"),
     ]));
     actor_args.extend(p1.actor_args());
-    let actor = Process::spawn_in(edge, "far-0", "wsc-actor", &actor_args, logs);
+    let actor = Process::spawn_in(edge, "actor-far-0", "wsc-actor", &actor_args, logs);
 
     // Watch from the main namespace with `wsc monitor --once`: the far actor's episodes reach the
     // replay and the learner's weights reach the far actor.
@@ -178,7 +212,8 @@ fn actors_in_another_namespace_join_the_run_through_their_router() {
                 "--json",
                 "--window",
                 "1.5",
-                "--insecure",
+                "--credentials",
+                &format!("{credentials}/monitor"),
             ])
             .arg("--connect")
             .arg(&main_endpoint)
@@ -199,12 +234,12 @@ fn actors_in_another_namespace_join_the_run_through_their_router() {
         Duration::from_secs(180),
         || {
             let text = snapshot();
-            let actor: ActorStats = values(&text, "far-0")?;
+            let actor: ActorStats = values(&text, "actor-far-0")?;
             let replay: ReplayStats = values(&text, "replay")?;
             (actor.policy_version.is_some() && replay.inserted_transitions >= 100).then_some(text)
         },
     );
-    assert!(text.contains("far-0"), "{text}");
+    assert!(text.contains("actor-far-0"), "{text}");
     assert!(
         actor.log_text().contains("actor starting"),
         "{}",
