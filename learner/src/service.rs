@@ -262,7 +262,14 @@ fn serve_on(
             rate_mark = (Instant::now(), sac.updates());
         }
         if last_checkpoint.elapsed() >= checkpoint_every {
-            save(options, sac, state, &progress)?;
+            // A full disk or a failing write must not stop training: the last good checkpoint
+            // stays, and the next period tries again.
+            if let Err(e) = save(options, sac, state, &progress) {
+                tracing::error!(
+                    "periodic checkpoint failed (will retry): {}",
+                    wsc_node::error_chain(&e)
+                );
+            }
             last_checkpoint = Instant::now();
         }
     };

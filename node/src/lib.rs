@@ -2,6 +2,7 @@
 //! so that each binary holds only its own job.
 //!
 //! * [`network`]: zenoh endpoints from flags or a zenoh config file, multicast scouting off by default.
+//! * [`durable`]: files and folders that survive a crash at any instant, with checksums.
 //! * [`declare`]: zenoh declarations whose errors name what was declared and on which key.
 //! * [`log_limit`]: a burst of log lines per window for bad network input, then a count.
 //! * [`method`]: the run's method (WSC or RIG) and its goal prior.
@@ -13,6 +14,7 @@
 //! * [`waiting`]: rate-limited "still waiting for X" log lines, so no wait is silent.
 
 pub mod declare;
+pub mod durable;
 pub mod log_limit;
 pub mod method;
 pub mod network;

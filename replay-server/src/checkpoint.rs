@@ -1,17 +1,20 @@
 //! The replay checkpoint: one file holding every stored episode, the limiter counters, the drop
 //! counters and the sampler's RNG position, so a restarted server continues as if it never stopped.
 //!
-//! Layout: `WSCREPL\x01`, a u32 LE header length, the JSON [`Header`], then per episode a u64 LE length
-//! and the episode as its wire message (versioned and validated on read). Written to `.partial` and
-//! renamed, so a crash mid-write leaves the previous checkpoint intact. A checkpoint written under
-//! another task, method, capacity, limiter or relabelling configuration is refused, never silently
-//! mixed.
+//! Layout: `WSCREPL\x02`, a u32 LE header length, the JSON [`Header`], then per episode a u64 LE length
+//! and the episode as its wire message (versioned and validated on read), then the CRC-32 of
+//! everything before it (u32 LE). Written with [`wsc_node::durable::write_file`]: at every instant
+//! `replay.ckpt` is a complete checkpoint, and the one before it stays as `replay.ckpt.prev`. A
+//! damaged or truncated checkpoint is reported by name and the previous one restored. A checkpoint
+//! written under another task, method, capacity, limiter or relabelling configuration is refused,
+//! never silently mixed. Version 1 files (no checksum) are still read.
 
 use std::fs;
-use std::io::{BufReader, BufWriter, Read, Write};
+use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use wsc_node::durable::{self, Checksummed, ChecksummedReader, DurableError};
 use wsc_node::method::Method;
 use wsc_proto::messages::Episode;
 use wsc_proto::WireMessage;
@@ -19,9 +22,16 @@ use wsc_proto::WireMessage;
 use crate::limiter::LimiterCounters;
 use wsc_config::replay::{LimiterConfig, RelabelConfig, ReplayConfig};
 
-const MAGIC: &[u8; 8] = b"WSCREPL\x01";
+const MAGIC: &[u8; 8] = b"WSCREPL\x02";
+/// The version before the checksum.
+const MAGIC_V1: &[u8; 8] = b"WSCREPL\x01";
 /// The file name inside the replay's state directory.
 pub const FILE_NAME: &str = "replay.ckpt";
+
+/// Where the checkpoint before the newest is kept.
+pub fn previous_path(dir: &Path) -> PathBuf {
+    durable::previous(&dir.join(FILE_NAME))
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
@@ -108,33 +118,36 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     }
 }
 
-/// Writes `header` and the already-encoded `episodes` to `dir/replay.ckpt` atomically.
+/// Writes `header` and the already-encoded `episodes` to `dir/replay.ckpt` atomically; returns the
+/// bytes written.
 pub fn write(dir: &Path, header: &Header, episodes: &[Vec<u8>]) -> Result<u64, CheckpointError> {
-    fs::create_dir_all(dir).map_err(io(dir))?;
     let path = dir.join(FILE_NAME);
-    let partial = dir.join(format!("{FILE_NAME}.partial"));
-    let file = fs::File::create(&partial).map_err(io(&partial))?;
-    let mut w = BufWriter::with_capacity(1 << 20, file);
     let head = serde_json::to_vec(header).expect("the header is plain data");
     let mut bytes = 0u64;
-    let mut put = |w: &mut BufWriter<fs::File>, b: &[u8]| -> Result<(), CheckpointError> {
-        bytes += b.len() as u64;
-        w.write_all(b).map_err(io(&partial))
-    };
-    put(&mut w, MAGIC)?;
-    put(&mut w, &(head.len() as u32).to_le_bytes())?;
-    put(&mut w, &head)?;
-    for e in episodes {
-        put(&mut w, &(e.len() as u64).to_le_bytes())?;
-        put(&mut w, e)?;
-    }
-    let file = w.into_inner().map_err(|e| io(&partial)(e.into_error()))?;
-    file.sync_all().map_err(io(&partial))?;
-    fs::rename(&partial, &path).map_err(io(&path))?;
+    durable::write_file(&path, |w| {
+        let mut c = Checksummed::new(w);
+        c.write_all(MAGIC)?;
+        c.write_all(&(head.len() as u32).to_le_bytes())?;
+        c.write_all(&head)?;
+        for e in episodes {
+            c.write_all(&(e.len() as u64).to_le_bytes())?;
+            c.write_all(e)?;
+        }
+        let crc = c.crc();
+        c.into_inner().write_all(&crc.to_le_bytes())?;
+        bytes = (MAGIC.len() + 4 + head.len() + 4) as u64
+            + episodes.iter().map(|e| 8 + e.len() as u64).sum::<u64>();
+        Ok(())
+    })
+    .map_err(|e| match e {
+        DurableError::Io { path, source } => CheckpointError::Io { path, source },
+        DurableError::Damaged { path, reason } => CheckpointError::Corrupt { path, reason },
+    })?;
     Ok(bytes)
 }
 
-/// Reads `dir/replay.ckpt` if it exists, refusing one written under another configuration.
+/// Reads `dir/replay.ckpt` if it exists, refusing one written under another configuration. A damaged
+/// one is reported and `replay.ckpt.prev` read instead; if both are damaged, the error names both.
 pub fn read(
     dir: &Path,
     task: &str,
@@ -145,17 +158,58 @@ pub fn read(
     if !path.exists() {
         return Ok(None);
     }
+    match read_file(&path, task, method, config) {
+        Err(CheckpointError::Corrupt { path, reason }) => {
+            let prev = durable::previous(&path);
+            if !prev.exists() {
+                return Err(CheckpointError::Corrupt { path, reason });
+            }
+            tracing::error!(
+                "{} is damaged ({reason}); restoring the previous checkpoint {} instead",
+                path.display(),
+                prev.display()
+            );
+            read_file(&prev, task, method, config)
+                .map(Some)
+                .map_err(|e| match e {
+                    CheckpointError::Corrupt {
+                        reason: prev_reason,
+                        ..
+                    } => CheckpointError::Corrupt {
+                        path: path.clone(),
+                        reason: format!(
+                            "{reason}; and the previous one, {}: {prev_reason}",
+                            prev.display()
+                        ),
+                    },
+                    other => other,
+                })
+        }
+        other => other.map(Some),
+    }
+}
+
+fn read_file(
+    path: &Path,
+    task: &str,
+    method: Method,
+    config: &ReplayConfig,
+) -> Result<(Header, Vec<Episode>), CheckpointError> {
+    let path = path.to_path_buf();
     let corrupt = |reason: String| CheckpointError::Corrupt {
         path: path.clone(),
         reason,
     };
-    let mut r = BufReader::with_capacity(1 << 20, fs::File::open(&path).map_err(io(&path))?);
+    let file = BufReader::with_capacity(1 << 20, fs::File::open(&path).map_err(io(&path))?);
+    let mut r = ChecksummedReader::new(file);
     let mut magic = [0u8; 8];
     r.read_exact(&mut magic)
         .map_err(|e| corrupt(format!("reading the magic bytes: {e}")))?;
-    if &magic != MAGIC {
-        return Err(corrupt(format!("magic bytes {magic:02x?}")));
-    }
+    let checksummed = match &magic {
+        m if m == MAGIC => true,
+        m if m == MAGIC_V1 => false,
+        _ => return Err(corrupt(format!("magic bytes {magic:02x?}"))),
+    };
     let mut len4 = [0u8; 4];
     r.read_exact(&mut len4)
         .map_err(|e| corrupt(format!("reading the header length: {e}")))?;
@@ -189,5 +243,18 @@ pub fn read(
             .map_err(|e| corrupt(format!("episode {i}: {e}")))?;
         episodes.push(Episode::decode(&bytes).map_err(|e| corrupt(format!("episode {i}: {e}")))?);
     }
-    Ok(Some((header, episodes)))
+    if checksummed {
+        let computed = r.crc();
+        let mut file = r.into_inner();
+        let mut crc4 = [0u8; 4];
+        file.read_exact(&mut crc4)
+            .map_err(|e| corrupt(format!("reading the checksum: {e}")))?;
+        let stored = u32::from_le_bytes(crc4);
+        if stored != computed {
+            return Err(corrupt(format!(
+                "CRC-32 {computed:08x} of the contents, {stored:08x} stored"
+            )));
+        }
+    }
+    Ok((header, episodes))
 }

@@ -354,6 +354,57 @@ mod tests {
     }
 
     #[test]
+    fn a_damaged_checkpoint_is_named_and_the_previous_one_restored() {
+        let task = Task::by_name("push1").unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let mut a = Replay::new(task, Method::Wsc, small()).unwrap();
+        for i in 0..2 {
+            a.insert(episode(i, 50));
+        }
+        let (h, e) = a.snapshot();
+        checkpoint::write(dir.path(), &h, &e).unwrap();
+        for i in 2..4 {
+            a.insert(episode(i, 50));
+        }
+        let (h, e) = a.snapshot();
+        checkpoint::write(dir.path(), &h, &e).unwrap();
+        let path = dir.path().join(checkpoint::FILE_NAME);
+        let good = std::fs::read(&path).unwrap();
+
+        // One flipped bit in an episode's frames: the checksum finds it; the previous one (100
+        // transitions) is restored.
+        let mut flipped = good.clone();
+        let at = flipped.len() - 1000;
+        flipped[at] ^= 0x10;
+        std::fs::write(&path, &flipped).unwrap();
+        let mut b = Replay::new(task, Method::Wsc, small()).unwrap();
+        assert!(b.restore(dir.path()).unwrap());
+        assert_eq!(b.stored_transitions(), 100);
+
+        // Torn in the middle (a crash before the rename cannot do this; a disk can).
+        std::fs::write(&path, &good[..good.len() / 2]).unwrap();
+        let mut c = Replay::new(task, Method::Wsc, small()).unwrap();
+        assert!(c.restore(dir.path()).unwrap());
+        assert_eq!(c.stored_transitions(), 100);
+
+        // Both damaged: an error naming both, nothing restored.
+        std::fs::write(checkpoint::previous_path(dir.path()), b"WSCREPL\x02junk").unwrap();
+        let mut d = Replay::new(task, Method::Wsc, small()).unwrap();
+        let err = d.restore(dir.path()).unwrap_err().to_string();
+        assert!(
+            err.contains("replay.ckpt.prev") && err.contains("replay.ckpt"),
+            "{err}"
+        );
+        assert_eq!(d.stored_transitions(), 0);
+
+        // Intact again: the newest is restored.
+        std::fs::write(&path, &good).unwrap();
+        let mut f = Replay::new(task, Method::Wsc, small()).unwrap();
+        assert!(f.restore(dir.path()).unwrap());
+        assert_eq!(f.stored_transitions(), 200);
+    }
+
+    #[test]
     fn stale_foreign_and_early_requests() {
         let task = Task::by_name("push1").unwrap();
         let mut config = small();

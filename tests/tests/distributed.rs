@@ -511,3 +511,82 @@ fn bad_messages_are_counted_and_dropped_while_the_replay_serves() {
     );
     assert!(replay.terminate(EXIT).success(), "{}", replay.log_text());
 }
+
+/// The text `log` gained after `from` bytes.
+fn since(log: &str, from: usize) -> &str {
+    log.get(from..).unwrap_or("")
+}
+
+/// SIGKILL at random instants, with checkpoints every 0.3 s so that many kills land during one: each
+/// restart restores at least what the last logged checkpoint held (a checkpoint is logged only once
+/// it is on disk), and training goes on.
+#[test]
+fn the_replay_and_the_learner_killed_at_random_lose_nothing_they_checkpointed() {
+    let dir = tempfile::tempdir().unwrap();
+    let p1 = Phase1::make(&dir.path().join("phase1"));
+    let config = CONFIG.replace("checkpoint_every_s = 1000.0", "checkpoint_every_s = 0.3");
+    let r = Run::with_config(dir.path(), "crash", &config);
+    let _router = r.router();
+    let watch = r.watch();
+    let mut replay = r.replay();
+    let mut learner = r.learner(&p1);
+    let mut actor = r.actor("actor-0", &p1);
+    watch.wait_learner("10 updates", |l| l.updates >= 10);
+
+    // A small xorshift, seeded and printed, so a failing sequence can be replayed.
+    let mut seed = u64::from(std::process::id()) | 1;
+    eprintln!("kill schedule seed {seed}");
+    let mut next_ms = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        200 + seed % 1300
+    };
+    for round in 0..3 {
+        std::thread::sleep(Duration::from_millis(next_ms()));
+        let log = replay.log_text();
+        let saved = number_after(&log, "transitions=").unwrap_or(0);
+        replay.signal("KILL");
+        let _ = replay.wait(EXIT);
+        let from = replay.log_text().len();
+        replay = r.replay();
+        let restored = wait_until("the killed replay to restore", STARTUP, || {
+            let log = replay.log_text();
+            let tail = since(&log, from);
+            if tail.contains("no checkpoint") {
+                return Some(0);
+            }
+            number_after(tail, "inserted=")
+        });
+        assert!(
+            restored >= saved,
+            "round {round}: the replay restored {restored} transitions, its last checkpoint held {saved}"
+        );
+
+        std::thread::sleep(Duration::from_millis(next_ms()));
+        let log = learner.log_text();
+        let saved = number_after(&log, "checkpoint written updates=").unwrap_or(0);
+        learner.signal("KILL");
+        let _ = learner.wait(EXIT);
+        let from = learner.log_text().len();
+        learner = r.learner(&p1);
+        let resumed = wait_until("the killed learner to resume", STARTUP, || {
+            let log = learner.log_text();
+            let tail = since(&log, from);
+            if tail.contains("starting fresh") {
+                return Some(0);
+            }
+            let at = tail.find("resumed from")?;
+            number_after(&tail[at..], "updates=")
+        });
+        assert!(
+            resumed >= saved,
+            "round {round}: the learner resumed at update {resumed}, its last checkpoint was {saved}"
+        );
+    }
+    let updates = watch.learner().map_or(0, |l| l.updates);
+    watch.wait_learner("10 more updates after the kills", |l| {
+        l.updates >= updates + 10
+    });
+    terminate_cleanly([&mut actor, &mut learner, &mut replay]);
+}

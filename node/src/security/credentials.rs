@@ -368,7 +368,9 @@ mod tests {
             .issue(&Identity::Edge("gpu1-b".into()), &[])
             .is_err());
         let out = dir.path().join("bundle");
-        credentials.bundle(&[edge.clone()], &out).unwrap();
+        credentials
+            .bundle(std::slice::from_ref(&edge), &out)
+            .unwrap();
         let bundled = Credentials::open(&out).unwrap();
         assert_eq!(bundled.identities().unwrap(), vec![edge]);
         assert!(!out.join(CA_KEY).exists());
