@@ -106,6 +106,10 @@ impl Replay {
                 e.actor.id, e.goal_dim, self.method, self.task.name
             ));
         }
+        if let Some(reason) = self.against_the_task(&e) {
+            self.counters.bad_messages += 1;
+            return Insert::Refused(format!("episode from {}: {reason}", e.actor.id));
+        }
         let lag = self.learner_version.saturating_sub(e.policy_version);
         if lag > self.config.max_policy_lag {
             self.counters.stale_episodes += 1;
@@ -140,6 +144,35 @@ impl Replay {
                 Insert::Refused(mismatch.to_string())
             }
         }
+    }
+
+    /// What in `e`'s shapes the task rules out: its action and factor sizes are the task's, and no
+    /// episode is longer than the task's horizon (the first episode never decides them).
+    fn against_the_task(&self, e: &Episode) -> Option<String> {
+        let (actions, factors, horizon) = (
+            self.task.action_dim(),
+            self.task.factors().len(),
+            self.task.horizon(),
+        );
+        if e.action_dim as usize != actions {
+            return Some(format!(
+                "actions of {} numbers; {} has {actions}",
+                e.action_dim, self.task.name
+            ));
+        }
+        if e.factor_dim as usize != factors {
+            return Some(format!(
+                "{} factors; {} has {factors}",
+                e.factor_dim, self.task.name
+            ));
+        }
+        if e.steps as usize > horizon {
+            return Some(format!(
+                "{} steps; {} episodes have at most {horizon}",
+                e.steps, self.task.name
+            ));
+        }
+        None
     }
 
     pub fn admission(&self) -> Admission {
@@ -402,6 +435,29 @@ mod tests {
         let mut f = Replay::new(task, Method::Wsc, small()).unwrap();
         assert!(f.restore(dir.path()).unwrap());
         assert_eq!(f.stored_transitions(), 200);
+    }
+
+    #[test]
+    fn shapes_come_from_the_task_not_from_the_first_episode() {
+        let task = Task::by_name("push1").unwrap();
+        let mut r = Replay::new(task, Method::Wsc, small()).unwrap();
+        let mut wide = episode(0, 50);
+        wide.action_dim = 3;
+        let mut many = episode(1, 50);
+        many.factor_dim = 5;
+        let long = episode(2, 51);
+        for (e, says) in [
+            (wide, "actions of 3 numbers; push1 has 2"),
+            (many, "5 factors; push1 has 4"),
+            (long, "51 steps; push1 episodes have at most 50"),
+        ] {
+            match r.insert(e) {
+                Insert::Refused(reason) => assert!(reason.contains(says), "{reason}"),
+                other => panic!("{says}: {other:?}"),
+            }
+        }
+        assert_eq!(r.stored_transitions(), 0);
+        assert!(matches!(r.insert(episode(3, 50)), Insert::Stored { .. }));
     }
 
     #[test]
