@@ -411,3 +411,53 @@ fn a_message_larger_than_any_wsc_message_is_not_delivered() {
         "only the message at the cap arrives"
     );
 }
+
+#[test]
+fn the_replay_sees_actors_come_and_go_and_an_actor_cannot_pose_as_another() {
+    let run = Run::start();
+    let replay = run.client("replay");
+    let actor0 = run.client("actor.actor-0");
+    let alive = replay
+        .liveliness()
+        .declare_subscriber(run.topics.alive_of(Role::Actor))
+        .wait()
+        .unwrap();
+    settle();
+    let forged = actor0
+        .liveliness()
+        .declare_token(run.topics.alive(Role::Actor, "actor-1").unwrap())
+        .wait()
+        .unwrap();
+    let own = actor0
+        .liveliness()
+        .declare_token(run.topics.alive(Role::Actor, "actor-0").unwrap())
+        .wait()
+        .unwrap();
+    let next = || {
+        let sample = alive
+            .recv_timeout(Duration::from_secs(3))
+            .unwrap()
+            .expect("a liveliness change");
+        (sample.key_expr().as_str().to_string(), sample.kind())
+    };
+    assert_eq!(
+        next(),
+        (
+            "wsc/sec/alive/actor/actor-0".into(),
+            zenoh::sample::SampleKind::Put
+        )
+    );
+    own.undeclare().wait().unwrap();
+    assert_eq!(
+        next(),
+        (
+            "wsc/sec/alive/actor/actor-0".into(),
+            zenoh::sample::SampleKind::Delete
+        )
+    );
+    drop(forged);
+    assert!(
+        alive.recv_timeout(SETTLE).unwrap().is_none(),
+        "the forged token never arrived"
+    );
+}

@@ -42,11 +42,24 @@ pub struct Replay {
     counters: Counters,
     /// The newest learner version seen in a sample request.
     learner_version: u64,
-    /// Latest policy version per actor, for lag stats.
-    actor_versions: HashMap<String, u64>,
-    /// Per actor, the (epoch, episode index) of the newest episode stored: an actor numbers its episodes
-    /// in order, so one at or below it is a duplicated or replayed message.
-    newest_episode: HashMap<String, (u32, u64)>,
+    /// What the replay keeps per actor, at most [`MAX_TRACKED_ACTORS`] of them.
+    actors: HashMap<String, ActorRecord>,
+    /// Counts inserts, to tell which actor was seen least recently.
+    clock: u64,
+}
+
+/// Actors tracked at once; beyond it, the one seen least recently is forgotten (an id that floods
+/// the replay with new names cannot grow its memory).
+pub const MAX_TRACKED_ACTORS: usize = 4096;
+
+#[derive(Debug, Clone, Copy)]
+struct ActorRecord {
+    /// The (epoch, episode index) of its newest episode stored: an actor numbers its episodes in
+    /// order, so one at or below it is a duplicated or replayed message.
+    newest: (u32, u64),
+    /// Its latest policy version, for the lag stats.
+    version: u64,
+    last_seen: u64,
 }
 
 impl Replay {
@@ -62,8 +75,8 @@ impl Replay {
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             counters: Counters::default(),
             learner_version: 0,
-            actor_versions: HashMap::new(),
-            newest_episode: HashMap::new(),
+            actors: HashMap::new(),
+            clock: 0,
             config,
         })
     }
@@ -119,7 +132,7 @@ impl Replay {
         let actor = e.actor.id.clone();
         let version = e.policy_version;
         let position = (e.actor.epoch, e.episode_index);
-        if let Some(&newest) = self.newest_episode.get(&actor) {
+        if let Some(newest) = self.actors.get(&actor).map(|a| a.newest) {
             if position <= newest {
                 self.counters.bad_messages += 1;
                 return Insert::Refused(format!(
@@ -131,12 +144,11 @@ impl Replay {
         }
         match self.store.insert(e) {
             Ok(evicted) => {
-                self.newest_episode.insert(actor.clone(), position);
+                self.track(actor, position, version);
                 self.limiter.record_insert(steps);
                 self.counters.inserted_transitions += steps;
                 self.counters.inserted_episodes += 1;
                 self.counters.evicted_transitions += evicted;
-                self.actor_versions.insert(actor, version);
                 Insert::Stored { evicted }
             }
             Err(mismatch) => {
@@ -173,6 +185,38 @@ impl Replay {
             ));
         }
         None
+    }
+
+    fn track(&mut self, actor: String, newest: (u32, u64), version: u64) {
+        self.clock += 1;
+        self.actors.insert(
+            actor,
+            ActorRecord {
+                newest,
+                version,
+                last_seen: self.clock,
+            },
+        );
+        if self.actors.len() > MAX_TRACKED_ACTORS {
+            let oldest = self
+                .actors
+                .iter()
+                .min_by_key(|(_, a)| a.last_seen)
+                .map(|(id, _)| id.clone());
+            if let Some(id) = oldest {
+                self.actors.remove(&id);
+            }
+        }
+    }
+
+    /// Forgets what is kept about actor `id` (its liveliness ended).
+    pub fn forget_actor(&mut self, id: &str) {
+        self.actors.remove(id);
+    }
+
+    /// Actors tracked now.
+    pub fn tracked_actors(&self) -> usize {
+        self.actors.len()
     }
 
     pub fn admission(&self) -> Admission {
@@ -250,8 +294,11 @@ impl Replay {
         };
         let mut store = EpisodeStore::new(self.config.capacity);
         for e in episodes {
-            self.actor_versions
-                .insert(e.actor.id.clone(), e.policy_version);
+            self.track(
+                e.actor.id.clone(),
+                (e.actor.epoch, e.episode_index),
+                e.policy_version,
+            );
             store
                 .insert(e)
                 .map_err(|reason| checkpoint::CheckpointError::Corrupt {
@@ -272,9 +319,9 @@ impl Replay {
     pub fn stats(&self) -> ReplayStats {
         let c = self.counters();
         let lags: Vec<u64> = self
-            .actor_versions
+            .actors
             .values()
-            .map(|&p| self.learner_version.saturating_sub(p))
+            .map(|a| self.learner_version.saturating_sub(a.version))
             .collect();
         let goals: u64 = c.goal_sources.iter().sum();
         let fraction = |n: u64| n as f64 / goals as f64;
@@ -298,7 +345,7 @@ impl Replay {
                 .is_err(),
             inserts_per_s: None,
             samples_per_s: None,
-            episode_policy_version_max: self.actor_versions.values().max().copied(),
+            episode_policy_version_max: self.actors.values().map(|a| a.version).max(),
             policy_lag: (!lags.is_empty()).then(|| PolicyLag {
                 min: lags.iter().copied().min().unwrap_or(0),
                 max: lags.iter().copied().max().unwrap_or(0),
@@ -458,6 +505,28 @@ mod tests {
         }
         assert_eq!(r.stored_transitions(), 0);
         assert!(matches!(r.insert(episode(3, 50)), Insert::Stored { .. }));
+    }
+
+    #[test]
+    fn actors_are_forgotten_when_they_go_and_never_more_than_the_cap_are_kept() {
+        let task = Task::by_name("push1").unwrap();
+        let mut r = Replay::new(task, Method::Wsc, small()).unwrap();
+        for i in 0..=MAX_TRACKED_ACTORS as u64 {
+            let mut e = episode(i, 1);
+            e.actor.id = format!("a{i}");
+            assert!(matches!(r.insert(e), Insert::Stored { .. }));
+        }
+        assert_eq!(r.tracked_actors(), MAX_TRACKED_ACTORS);
+        // The first one, seen least recently, was forgotten: its next episode is new to the replay.
+        r.forget_actor("a5");
+        assert_eq!(r.tracked_actors(), MAX_TRACKED_ACTORS - 1);
+        let mut again = episode(9, 1);
+        again.actor.id = "a5".into();
+        assert!(matches!(r.insert(again.clone()), Insert::Stored { .. }));
+        assert!(
+            matches!(r.insert(again), Insert::Refused(_)),
+            "a replay of it is still refused"
+        );
     }
 
     #[test]

@@ -19,7 +19,7 @@ use wsc_node::shutdown::Shutdown;
 use wsc_node::stats::StatsPublisher;
 use wsc_proto::messages::{Episode, SampleReply, SampleRequest};
 use wsc_proto::stats::RoleStats;
-use wsc_proto::topics::{Role, Topics};
+use wsc_proto::topics::{ProcessKey, Role, Topics};
 use wsc_proto::WireMessage;
 use wsc_tasks::Task;
 use zenoh::{Session, Wait};
@@ -98,6 +98,14 @@ fn serve_on(
         "the admission queryable",
         &topics.admit(),
         session.declare_queryable(topics.admit()).wait(),
+    )?;
+    let actors_alive = declared(
+        "a liveliness subscriber",
+        &topics.alive_of(Role::Actor),
+        session
+            .liveliness()
+            .declare_subscriber(topics.alive_of(Role::Actor))
+            .wait(),
     )?;
     let mut stats = StatsPublisher::declare(
         session,
@@ -195,6 +203,16 @@ fn serve_on(
         let mut last_checkpoint = Instant::now();
         let mut previous: Option<(Instant, Counters)> = None;
         while !shutdown.requested() {
+            // An actor whose liveliness token went: what the replay kept about it goes too.
+            while let Ok(Some(sample)) = actors_alive.try_recv() {
+                if sample.kind() == zenoh::sample::SampleKind::Delete {
+                    let key = sample.key_expr().as_str();
+                    if let Some(process) = ProcessKey::parse(key, "alive") {
+                        lock(&replay).forget_actor(&process.id);
+                        tracing::info!("actor {} is gone (its liveliness ended)", process.id);
+                    }
+                }
+            }
             if stats.due() {
                 let (mut values, counters) = {
                     let r = lock(&replay);

@@ -6,7 +6,7 @@
 //! | identity | may publish | may serve (queryable, reply) | may ask | may subscribe |
 //! |---|---|---|---|---|
 //! | learner | weights, its stats | weights | sample | stats |
-//! | replay | its stats | sample, admit | - | episodes |
+//! | replay | its stats | sample, admit | - | episodes, actors' liveliness |
 //! | actor X | episodes/X, stats/actor/X | - | admit, weights | weights |
 //! | edge P | what its actors (`actor-P-*`) may | - | admit, weights | weights |
 //! | monitor | - | - | liveliness | stats, liveliness |
@@ -62,6 +62,8 @@ fn grants(topics: &Topics, identity: &Identity) -> Vec<Grant> {
             grant(SERVE, vec![topics.sample(), topics.admit()]),
             grant(SUBSCRIBE, vec![topics.all_episodes()]),
             grant(TOKEN, vec![topics.alive_of(Role::Replay)]),
+            // It forgets an actor whose liveliness token goes.
+            grant(WATCH_LIVELINESS, vec![topics.alive_of(Role::Actor)]),
         ],
         Identity::Actor(_) | Identity::Edge(_) => {
             let actors = identity
