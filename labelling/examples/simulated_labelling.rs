@@ -11,8 +11,6 @@
 
 use std::collections::HashMap;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Instant;
 
 use wsc_labelling::import::{self, Fit, ImportConfig};
@@ -85,10 +83,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         share_every: u64::MAX,
         token: None,
     })?;
-    let url = server.url();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = Arc::clone(&stop);
-    let serving = std::thread::spawn(move || server.run(&flag));
+    let serving = server.spawn();
+    let url = serving.url.clone();
     let browser = Browser::start(1000, 900)?;
     let person = SimulatedPerson {
         name: "sim".into(),
@@ -103,8 +99,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let start = Instant::now();
     let given = person.label(&browser, &url, answers)?;
     let seconds = start.elapsed().as_secs_f64();
-    stop.store(true, Ordering::Relaxed);
-    serving.join().map_err(|_| "the server thread panicked")?;
+    if !serving.stop() {
+        return Err("the server thread panicked".into());
+    }
     let wrong = given
         .iter()
         .filter(|g| {

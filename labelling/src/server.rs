@@ -18,6 +18,7 @@ use std::io::{Cursor, Read};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use rand::RngCore;
@@ -126,6 +127,35 @@ struct UndoRequest {
 /// A refused or failed request: its status and what to tell the page.
 struct Refusal(u16, String);
 
+/// A [`LabelServer`] serving on its own thread; stopping or dropping it ends the server.
+pub struct Serving {
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    /// The page's address, token included.
+    pub url: String,
+    /// `http://HOST:PORT`, for API calls.
+    pub base: String,
+    pub token: String,
+}
+
+impl Serving {
+    /// Stops the server and waits for its thread; `false` if it had panicked.
+    pub fn stop(mut self) -> bool {
+        self.end()
+    }
+
+    fn end(&mut self) -> bool {
+        self.stop.store(true, Ordering::Relaxed);
+        self.thread.take().is_none_or(|t| t.join().is_ok())
+    }
+}
+
+impl Drop for Serving {
+    fn drop(&mut self) {
+        self.end();
+    }
+}
+
 impl LabelServer {
     pub fn open(config: &ServerConfig) -> Result<Self, LabellingError> {
         if config.target == 0 || config.share_every == 0 {
@@ -202,6 +232,24 @@ impl LabelServer {
 
     pub fn journal_path(&self) -> &Path {
         self.state.journal.path()
+    }
+
+    /// Serves on a thread of its own until the returned handle is stopped or dropped (tests, the
+    /// examples, anything that drives the page itself).
+    pub fn spawn(self) -> Serving {
+        let url = self.url();
+        let base = format!("http://{}", self.address());
+        let token = self.token.clone();
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&stop);
+        let thread = std::thread::spawn(move || self.run(&flag));
+        Serving {
+            stop,
+            thread: Some(thread),
+            url,
+            base,
+            token,
+        }
     }
 
     /// Serves until `stop` is set.

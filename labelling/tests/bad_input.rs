@@ -2,15 +2,13 @@
 //! refused request, and no stored answer is lost.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use image::{GrayImage, Luma, Rgb, RgbImage};
 use serde_json::{json, Value};
 use wsc_labelling::import::{self, Fit, ImportConfig};
 use wsc_labelling::journal::{self, Journal};
 use wsc_labelling::label_set::LabelSet;
-use wsc_labelling::server::{LabelServer, ServerConfig, TOKEN_HEADER};
+use wsc_labelling::server::{LabelServer, ServerConfig, Serving, TOKEN_HEADER};
 use wsc_labelling::LabellingError;
 
 fn config(images: &Path, out: &Path) -> ImportConfig {
@@ -176,23 +174,7 @@ fn a_torn_last_record_is_dropped_and_damage_elsewhere_is_an_error() {
     assert_eq!(std::fs::read(&path).unwrap(), damaged, "left as it is");
 }
 
-struct Running {
-    stop: Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-    base: String,
-    token: String,
-}
-
-impl Drop for Running {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            t.join().unwrap();
-        }
-    }
-}
-
-fn call(r: &Running, method: &str, path: &str, token: Option<&str>, body: &str) -> (u16, Value) {
+fn call(r: &Serving, method: &str, path: &str, token: Option<&str>, body: &str) -> (u16, Value) {
     let mut request = ureq::request(method, &format!("{}{path}", r.base));
     if let Some(t) = token {
         request = request.set(TOKEN_HEADER, t);
@@ -225,14 +207,7 @@ fn answers_the_server_did_not_ask_for_are_refused_and_store_nothing() {
         token: Some("s3cret".into()),
     })
     .unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = Arc::clone(&stop);
-    let running = Running {
-        base: format!("http://{}", server.address()),
-        token: server.token().to_string(),
-        thread: Some(std::thread::spawn(move || server.run(&flag))),
-        stop,
-    };
+    let running = server.spawn();
     let token = Some(running.token.as_str());
     let journal_len = || {
         std::fs::read_to_string(data.join(journal::FILE_NAME))

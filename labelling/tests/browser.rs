@@ -5,15 +5,13 @@
 
 use std::collections::HashMap;
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use wsc_envs::dataset::{self, DatasetConfig};
 use wsc_envs::sampling::{HandPlacement, PuckSpacing};
 use wsc_envs::Task;
 use wsc_labelling::import::{self, Fit, ImportConfig};
 use wsc_labelling::label_set::{LabelSet, IMAGE_BYTES};
-use wsc_labelling::server::{LabelServer, ServerConfig};
+use wsc_labelling::server::{LabelServer, ServerConfig, Serving};
 use wsc_labelling::simulated_person::{write_pngs, Behaviour, Given, SimulatedPerson};
 use wsc_labelling::webdriver::Browser;
 use wsc_labelling::Answer;
@@ -21,33 +19,16 @@ use wsc_labelling::Answer;
 const FACTORS: &str = "hand_x:the hand further right,hand_y:the hand further up,\
                        obj_x:the puck further right,obj_y:the puck further up";
 
-struct Running {
-    stop: Arc<AtomicBool>,
-    thread: std::thread::JoinHandle<()>,
-    url: String,
-}
-
-fn serve(data: &Path, share_every: u64) -> Running {
-    let server = LabelServer::open(&ServerConfig {
+fn serve(data: &Path, share_every: u64) -> Serving {
+    LabelServer::open(&ServerConfig {
         data: data.to_path_buf(),
         listen: "127.0.0.1:0".parse().unwrap(),
         target: 60,
         share_every,
         token: None,
     })
-    .expect("server starts");
-    let url = server.url();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = Arc::clone(&stop);
-    let thread = std::thread::spawn(move || server.run(&flag));
-    Running { stop, thread, url }
-}
-
-impl Running {
-    fn stop(self) {
-        self.stop.store(true, Ordering::Relaxed);
-        self.thread.join().unwrap();
-    }
+    .expect("server starts")
+    .spawn()
 }
 
 #[test]
@@ -124,7 +105,7 @@ fn a_simulated_person_labels_through_the_page_and_the_export_is_what_they_answer
     }
     // A crash of the server loses nothing: a new server on the same journal, and Bob joins. The
     // shared pairs (every third) reach him too, so the page reports agreement.
-    running.stop();
+    assert!(running.stop());
     let running = serve(&data, 3);
     let bob_url = format!("{}&labeller=bob", running.url);
     let bob = person("bob", 2).label(&browser, &bob_url, 30).unwrap();
@@ -139,7 +120,7 @@ fn a_simulated_person_labels_through_the_page_and_the_export_is_what_they_answer
             && !agreement.as_str().unwrap().contains("yours none"),
         "Bob shares pairs with Ann: {agreement}"
     );
-    running.stop();
+    assert!(running.stop());
 
     let exported = wsc_labelling::export::export(&data).unwrap();
     let set = LabelSet::read(&data.join("train.npz")).unwrap();
