@@ -181,25 +181,6 @@ impl NetworkArgs {
         if connect.is_empty() && self.zenoh_config.is_none() && mode == Mode::Client {
             connect.push(self.default_endpoint().to_string());
         }
-        let scheme = match &security {
-            Security::Tls(_) => Some("tls/"),
-            Security::Insecure => Some("tcp/"),
-            Security::FromFile => None,
-        };
-        if let Some(scheme) = scheme {
-            for endpoint in connect.iter().chain(&self.listen) {
-                if !endpoint.starts_with(scheme) {
-                    return Err(NetworkError::Endpoint {
-                        endpoint: endpoint.clone(),
-                        reason: if self.insecure {
-                            "an --insecure process uses tcp/HOST:PORT endpoints".into()
-                        } else {
-                            "with --credentials every endpoint is tls/HOST:PORT (mutual TLS)".into()
-                        },
-                    });
-                }
-            }
-        }
         if let Security::Tls(files) = &security {
             set_tls(&mut config, files)?;
         }
@@ -208,6 +189,30 @@ impl NetworkArgs {
         }
         if !self.listen.is_empty() {
             set(&mut config, "listen/endpoints", &json_list(&self.listen))?;
+        }
+        // Checked on the final configuration, a config file's own endpoints included: a plain tcp/
+        // endpoint beside --credentials would otherwise fail inside zenoh with a vaguer message.
+        let scheme = match &security {
+            Security::Tls(_) => Some((
+                "tls/",
+                "with --credentials every endpoint is tls/HOST:PORT (mutual TLS)",
+            )),
+            Security::Insecure => {
+                Some(("tcp/", "an --insecure process uses tcp/HOST:PORT endpoints"))
+            }
+            Security::FromFile => None,
+        };
+        if let Some((scheme, reason)) = scheme {
+            for key in ["connect/endpoints", "listen/endpoints"] {
+                for endpoint in endpoints_in(&config, key, mode) {
+                    if !endpoint.starts_with(scheme) {
+                        return Err(NetworkError::Endpoint {
+                            endpoint,
+                            reason: reason.into(),
+                        });
+                    }
+                }
+            }
         }
         // No peer makes this process reassemble a message larger than any wsc message (zenoh's
         // default is 1 GiB), with room for zenoh's own framing of it (key, encoding, timestamps).
@@ -292,6 +297,30 @@ impl NetworkArgs {
     }
 }
 
+/// The endpoints under `key` that a process in `mode` uses (the value is a list, or one list per
+/// mode).
+fn endpoints_in(config: &Config, key: &str, mode: Mode) -> Vec<String> {
+    let value = config
+        .get_json(key)
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+        .unwrap_or_default();
+    let list = match &value {
+        serde_json::Value::Object(per_mode) => {
+            per_mode.get(mode.as_str()).cloned().unwrap_or_default()
+        }
+        other => other.clone(),
+    };
+    list.as_array()
+        .map(|items| {
+            items
+                .iter()
+                .filter_map(|v| v.as_str().map(str::to_string))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 /// Mutual TLS with `files`: the process's certificate both when it connects and when it listens, peers
 /// checked against the run's CA, no other link protocol.
 fn set_tls(config: &mut Config, files: &IdentityFiles) -> Result<(), NetworkError> {
@@ -357,5 +386,62 @@ pub fn close(session: Session) {
     });
     if done_rx.recv_timeout(CLOSE_TIMEOUT).is_err() {
         tracing::warn!("zenoh session did not close within {CLOSE_TIMEOUT:?}; exiting anyway");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn credentials() -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("c");
+        let c = crate::security::Credentials::create(&root, "r").unwrap();
+        c.issue(&Identity::Learner, &[]).unwrap();
+        (dir, root.join("learner"))
+    }
+
+    #[test]
+    fn every_endpoint_matches_the_security_chosen_and_none_at_all_is_refused() {
+        let (_dir, learner) = credentials();
+        let secure = NetworkArgs::client_with("tls/127.0.0.1:7447", &learner);
+        secure.config(Mode::Client).expect("a TLS client");
+        let mut plain = secure.clone();
+        plain.connect = vec!["tcp/127.0.0.1:7447".into()];
+        let e = plain.config(Mode::Client).unwrap_err().to_string();
+        assert!(
+            e.contains("tcp/127.0.0.1:7447") && e.contains("tls/HOST:PORT"),
+            "{e}"
+        );
+        let insecure = NetworkArgs::insecure_client_of("tls/127.0.0.1:7447");
+        assert!(insecure.config(Mode::Client).is_err());
+        NetworkArgs::insecure_client_of("tcp/127.0.0.1:7447")
+            .config(Mode::Client)
+            .expect("a plain client");
+        let mut neither = NetworkArgs::insecure_client_of("tcp/127.0.0.1:7447");
+        neither.insecure = false;
+        assert!(matches!(
+            neither.config(Mode::Client),
+            Err(NetworkError::NoCredentials)
+        ));
+    }
+
+    #[test]
+    fn a_config_files_own_plain_endpoint_is_refused_beside_credentials() {
+        let (dir, learner) = credentials();
+        let file = dir.path().join("router.json5");
+        std::fs::write(
+            &file,
+            r#"{ mode: "router", listen: { endpoints: ["tcp/0.0.0.0:7447"] } }"#,
+        )
+        .unwrap();
+        let mut args = NetworkArgs::client_with("tls/127.0.0.1:7447", &learner);
+        args.connect.clear();
+        args.zenoh_config = Some(file);
+        let e = args.config(Mode::Router).unwrap_err().to_string();
+        assert!(e.contains("tcp/0.0.0.0:7447"), "{e}");
+        args.listen = vec!["tls/127.0.0.1:7447".into()];
+        args.config(Mode::Router)
+            .expect("the flag replaces the file's endpoint");
     }
 }
