@@ -212,7 +212,7 @@ fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let p1 = Phase1::make(&dir.path().join("phase1"));
     // Secured as compose runs it: every ACL rule the loop needs is exercised here.
-    let r = Run::secure(dir.path(), "itest", &["actor-0", "actor-1"]);
+    let r = Run::secure(dir.path(), "itest", &["actor-0", "actor-1", "evil"]);
     let mut router = r.router();
     let watch = r.watch();
     let mut replay = r.replay();
@@ -241,6 +241,9 @@ fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     // Evaluation episodes report a true goal distance.
     let actor = watch.wait_actor("actor-0", "an evaluation episode", |a| a.eval.episodes >= 1);
     assert!(actor.last_eval_final_distance.is_some_and(|d| d >= 0.0));
+
+    // An authenticated actor turned hostile replays the attacks of issue 27 against the running loop.
+    attack_as_an_actor(&r, &watch);
 
     // Kill one actor mid-episode and restart it: it comes back with a new epoch and training goes on.
     a1.kill();
@@ -315,6 +318,96 @@ fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     });
     assert!(learner.terminate(EXIT).success());
     assert!(router.terminate(EXIT).success());
+}
+
+/// What a process holding an actor's certificate (`actor.evil`) tries, and what must still hold: weights
+/// of version 2^64-1, a sample request claiming learner version 2^64-1, a forged refusal on the sample
+/// key, replay stats claiming 10^15 transitions. None reaches its target: the actors never run the
+/// forged version, the learner keeps training and does not stop at its budget.
+fn attack_as_an_actor(r: &Run, watch: &StatsWatch) {
+    use wsc_proto::messages::Weights;
+    use wsc_proto::stats::{ReplayStats, RoleStats, StatsRecord};
+    let evil = NetworkArgs::client_with(
+        &r.endpoint,
+        &r.credentials.as_ref().unwrap().join("actor.evil"),
+    )
+    .open(wsc_node::network::Mode::Client)
+    .expect("the hostile actor has a certificate of the run");
+    let before = watch.learner().expect("learner stats");
+    let episodes_before: Vec<u64> = ["actor-0", "actor-1"]
+        .map(|id| watch.actor(id).map_or(0, |a| a.episodes))
+        .to_vec();
+    // The genuine policy, as any actor may ask for it, with its version raised to the maximum.
+    let replies = evil
+        .get(format!("wsc/{}/weights", r.run))
+        .timeout(Duration::from_secs(10))
+        .wait()
+        .unwrap();
+    let reply = replies.recv().expect("the learner answers a weights query");
+    let mut forged = Weights::decode(&reply.result().unwrap().payload().to_bytes()).unwrap();
+    assert!(!forged.tensors.is_empty());
+    forged.version = u64::MAX;
+    evil.put(format!("wsc/{}/weights", r.run), forged.encode())
+        .wait()
+        .unwrap();
+    let refusal = evil
+        .declare_queryable(format!("wsc/{}/sample", r.run))
+        .wait()
+        .unwrap();
+    std::thread::spawn(move || {
+        while let Ok(q) = refusal.recv() {
+            let reply = SampleReply::Refused {
+                reason: "forged by actor.evil".into(),
+            };
+            let _ = q.reply(q.key_expr().clone(), reply.encode()).wait();
+        }
+    });
+    let greedy = SampleRequest {
+        batch_size: 16,
+        kind: SampleKind::Wsc,
+        with_images: false,
+        learner_version: u64::MAX,
+    };
+    let replies = evil
+        .get(format!("wsc/{}/sample", r.run))
+        .payload(greedy.encode())
+        .timeout(Duration::from_secs(2))
+        .wait()
+        .unwrap();
+    // Its own queryable answers it inside its session; the replay never sees the request.
+    while replies.recv().is_ok() {}
+    let stats = ReplayStats {
+        inserted_transitions: 1_000_000_000_000_000,
+        ..ReplayStats::default()
+    };
+    let record = StatsRecord::new("replay", 0.0, RoleStats::Replay(stats));
+    evil.put(
+        format!("wsc/{}/stats/replay/replay", r.run),
+        record.to_json(),
+    )
+    .wait()
+    .unwrap();
+
+    let after = watch.wait_learner("10 more updates under attack", |l| {
+        l.updates >= before.updates + 10
+    });
+    assert!(after.policy_version < 1 << 40, "{after:?}");
+    assert!(
+        after.env_steps < 1_000_000,
+        "the forged replay stats moved the learner's budget: {after:?}"
+    );
+    let replay = watch.wait_replay("its own stats", |s| s.inserted_transitions < 1_000_000);
+    assert!(replay.learner_version < 1 << 40, "{replay:?}");
+    // Weights are installed between episodes: two more episodes each, and the forged ones had their
+    // chance.
+    for (id, episodes) in ["actor-0", "actor-1"].into_iter().zip(episodes_before) {
+        let a = watch.wait_actor(id, "two more episodes", |a| a.episodes >= episodes + 2);
+        assert!(
+            a.policy_version.is_some_and(|v| v < 1 << 40),
+            "{id} runs forged weights: {a:?}"
+        );
+    }
+    wsc_node::network::close(evil);
 }
 
 /// The RIG baseline through the same binaries: goals are VAE means from the VAE prior, the learner
