@@ -1,6 +1,11 @@
 //! Zenoh endpoints. Every wsc process is a zenoh *client* of one router (the `wsc router` process that
 //! compose starts, or a router per machine), so N actors never build an N-squared peer mesh and a
 //! restarted replay server or learner simply reconnects to the router that outlives it.
+//!
+//! Secure unless asked otherwise: with `--credentials DIR` every link is mutual TLS with that identity's
+//! certificate (and a router enforces the run's access control, [`NetworkArgs::router_config`]);
+//! `--insecure` is plain TCP; a zenoh config file of the user's own must configure TLS itself. With
+//! none of these a process refuses to start.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -33,7 +38,8 @@ pub enum NetworkError {
     },
     #[error(
         "no credentials: pass --credentials DIR (a folder from `wsc credentials`; deploy/compose \
-         makes them in runs/NAME/credentials), or --insecure for plain TCP on one trusted machine"
+         makes them in runs/NAME/credentials), --insecure for plain TCP on one trusted machine, or a \
+         --zenoh-config file that configures TLS itself"
     )]
     NoCredentials,
     #[error("{0}")]
@@ -200,7 +206,15 @@ impl NetworkArgs {
             Security::Insecure => {
                 Some(("tcp/", "an --insecure process uses tcp/HOST:PORT endpoints"))
             }
-            Security::FromFile => None,
+            Security::FromFile => {
+                let tls_root = config
+                    .get_json("transport/link/tls/root_ca_certificate")
+                    .unwrap_or_default();
+                if tls_root.is_empty() || tls_root == "null" {
+                    return Err(NetworkError::NoCredentials);
+                }
+                None
+            }
         };
         if let Some((scheme, reason)) = scheme {
             for key in ["connect/endpoints", "listen/endpoints"] {
@@ -443,5 +457,12 @@ mod tests {
         args.listen = vec!["tls/127.0.0.1:7447".into()];
         args.config(Mode::Router)
             .expect("the flag replaces the file's endpoint");
+
+        // The same file without either flag: it configures no TLS, so the process refuses.
+        args.credentials = None;
+        assert!(matches!(
+            args.config(Mode::Router),
+            Err(NetworkError::NoCredentials)
+        ));
     }
 }
