@@ -366,19 +366,24 @@ pub fn train(
     Ok((vs, vae, records))
 }
 
-/// Loads a trained VAE from its output folder.
-pub fn load(dir: &Path) -> Result<(VaeInfo, nn::VarStore, Vae), VaeError> {
+/// What a trained VAE's output folder says it is (`model.json`).
+pub fn read_info(dir: &Path) -> Result<VaeInfo, VaeError> {
     let info_path = dir.join("model.json");
     let text = fs::read_to_string(&info_path).map_err(|source| VaeError::Io {
         path: info_path.clone(),
         source,
     })?;
-    let info: VaeInfo = serde_json::from_str(&text).map_err(|e| {
+    serde_json::from_str(&text).map_err(|e| {
         VaeError::Data(format!(
             "{}: not a VAE model description ({e})",
             info_path.display()
         ))
-    })?;
+    })
+}
+
+/// Loads a trained VAE from its output folder.
+pub fn load(dir: &Path) -> Result<(VaeInfo, nn::VarStore, Vae), VaeError> {
+    let info = read_info(dir)?;
     let mut vs = nn::VarStore::new(Device::Cpu);
     let vae = Vae::new(vs.root(), info.latents as i64);
     let weights = dir.join("vae.safetensors");

@@ -19,6 +19,9 @@ pub struct ReplayOptions {
     /// This server's id in its stats key.
     pub id: String,
     pub method: Method,
+    /// The observation VAE's latent size (`wsc vae --latents`): episodes with other latents are
+    /// refused. `None`: not checked.
+    pub latent_dim: Option<u32>,
     pub replay: ReplayConfig,
     pub network: NetworkArgs,
 }

@@ -32,6 +32,10 @@ struct Args {
     /// Process id in stats and liveliness keys.
     #[arg(long, default_value = "replay")]
     id: String,
+    /// The observation VAE's latent size (its `wsc vae --latents`); episodes with other latents are
+    /// refused. Without it, that size is not checked.
+    #[arg(long, value_name = "N")]
+    latent_dim: Option<u32>,
     /// Print the effective run configuration (every section, defaults filled in) as TOML and exit.
     #[arg(long)]
     print_config: bool,
@@ -56,6 +60,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         state_dir: args.state_dir,
         id: args.id,
         method: run.method,
+        latent_dim: args.latent_dim,
         replay: run.replay,
         network: args.network,
     };

@@ -46,6 +46,8 @@ pub struct Replay {
     actors: HashMap<String, ActorRecord>,
     /// Counts inserts, to tell which actor was seen least recently.
     clock: u64,
+    /// The observation VAE's latent size, when the run names it: episodes of another are refused.
+    latent_dim: Option<u32>,
 }
 
 /// Actors tracked at once; beyond it, the one seen least recently is forgotten (an id that floods
@@ -77,6 +79,7 @@ impl Replay {
             learner_version: 0,
             actors: HashMap::new(),
             clock: 0,
+            latent_dim: None,
             config,
         })
     }
@@ -158,9 +161,21 @@ impl Replay {
         }
     }
 
-    /// What in `e`'s shapes the task rules out: its action and factor sizes are the task's, and no
-    /// episode is longer than the task's horizon (the first episode never decides them).
+    /// Refuses episodes whose observation latents are not `latents` numbers (the run's VAE).
+    pub fn expect_latent_dim(&mut self, latents: u32) {
+        self.latent_dim = Some(latents);
+    }
+
+    /// What in `e`'s shapes the run rules out: its action and factor sizes are the task's, no episode
+    /// is longer than the task's horizon, and its latents are the run's VAE's when that is known (the
+    /// first episode never decides them).
     fn against_the_task(&self, e: &Episode) -> Option<String> {
+        if let Some(latents) = self.latent_dim.filter(|&n| n != e.latent_dim) {
+            return Some(format!(
+                "observation latents of {} numbers; this run's VAE has {latents}",
+                e.latent_dim
+            ));
+        }
         let (actions, factors, horizon) = (
             self.task.action_dim(),
             self.task.factors().len(),
@@ -505,6 +520,17 @@ mod tests {
         }
         assert_eq!(r.stored_transitions(), 0);
         assert!(matches!(r.insert(episode(3, 50)), Insert::Stored { .. }));
+
+        // With the run's VAE named, its latent size too (the test episodes have 3).
+        let mut named = Replay::new(task, Method::Wsc, small()).unwrap();
+        named.expect_latent_dim(16);
+        match named.insert(episode(0, 50)) {
+            Insert::Refused(reason) => assert!(
+                reason.contains("latents of 3 numbers; this run's VAE has 16"),
+                "{reason}"
+            ),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

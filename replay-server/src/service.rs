@@ -57,6 +57,12 @@ pub fn serve(options: &ReplayOptions, shutdown: &Shutdown) -> anyhow::Result<()>
     let task = Task::by_name(&options.task)?;
     let topics = Topics::new(&options.run)?;
     let mut replay = Replay::new(task, options.method, options.replay.clone())?;
+    match options.latent_dim {
+        Some(latents) => replay.expect_latent_dim(latents),
+        None => tracing::warn!(
+            "no --latent-dim: episodes' observation latent size is not checked against the run's VAE"
+        ),
+    }
     tracing::info!(method = %options.method, task = task.name, "relabelling goals for");
     let dir = &options.state_dir;
     if replay.restore(dir)? {

@@ -224,7 +224,7 @@ impl Phase1 {
             "--batches-per-epoch",
             "2",
             "--latents",
-            "16",
+            &PHASE1_VAE_LATENTS.to_string(),
         ]);
         Self {
             disentangle,
@@ -246,6 +246,9 @@ impl Phase1 {
         ]
     }
 }
+
+/// The latent size of [`Phase1::make`]'s VAE.
+pub const PHASE1_VAE_LATENTS: u32 = 16;
 
 /// The latest stats of every process of one run, seen by a zenoh client of the test's router.
 pub struct StatsWatch {

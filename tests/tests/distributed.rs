@@ -52,6 +52,8 @@ struct Run {
     config: PathBuf,
     /// The run's credentials folder (`wsc credentials init`); `None`: an `--insecure` run.
     credentials: Option<PathBuf>,
+    /// The replay's `--latent-dim` (the phase-1 VAE's, as compose passes it); `None`: not passed.
+    latent_dim: Option<u32>,
 }
 
 impl Run {
@@ -70,6 +72,7 @@ impl Run {
             root: root.to_path_buf(),
             config,
             credentials: None,
+            latent_dim: None,
         }
     }
 
@@ -154,6 +157,9 @@ impl Run {
             "--state-dir".into(),
             self.path("replay"),
         ]);
+        if let Some(latents) = self.latent_dim {
+            args.extend(["--latent-dim".into(), latents.to_string()]);
+        }
         self.spawn("replay", "wsc-replay", &args)
     }
 
@@ -212,7 +218,8 @@ fn loop_trains_survives_restarts_and_shuts_down_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let p1 = Phase1::make(&dir.path().join("phase1"));
     // Secured as compose runs it: every ACL rule the loop needs is exercised here.
-    let r = Run::secure(dir.path(), "itest", &["actor-0", "actor-1", "evil"]);
+    let mut r = Run::secure(dir.path(), "itest", &["actor-0", "actor-1", "evil"]);
+    r.latent_dim = Some(wsc_tests::PHASE1_VAE_LATENTS);
     let mut router = r.router();
     let watch = r.watch();
     let mut replay = r.replay();

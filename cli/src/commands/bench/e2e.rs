@@ -417,6 +417,7 @@ fn measure_one(
         state_dir: root.join("replay"),
         id: "replay".into(),
         method: run_config.method,
+        latent_dim: Some(wsc_models::vae::read_info(&p1.join("vae"))?.latents as u32),
         replay: run_config.replay.clone(),
         network: network.clone(),
     };
