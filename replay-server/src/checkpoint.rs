@@ -12,6 +12,7 @@
 use std::fs;
 use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 use wsc_node::durable::{self, Checksummed, ChecksummedReader, DurableError};
@@ -118,9 +119,13 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     }
 }
 
-/// Writes `header` and the already-encoded `episodes` to `dir/replay.ckpt` atomically; returns the
-/// bytes written.
-pub fn write(dir: &Path, header: &Header, episodes: &[Vec<u8>]) -> Result<u64, CheckpointError> {
+/// Writes `header` and `episodes` to `dir/replay.ckpt` atomically, encoding one episode at a time;
+/// returns the bytes written.
+pub fn write(
+    dir: &Path,
+    header: &Header,
+    episodes: &[Arc<Episode>],
+) -> Result<u64, CheckpointError> {
     let path = dir.join(FILE_NAME);
     let head = serde_json::to_vec(header).expect("the header is plain data");
     let mut bytes = 0u64;
@@ -129,14 +134,15 @@ pub fn write(dir: &Path, header: &Header, episodes: &[Vec<u8>]) -> Result<u64, C
         c.write_all(MAGIC)?;
         c.write_all(&(head.len() as u32).to_le_bytes())?;
         c.write_all(&head)?;
+        bytes = (MAGIC.len() + 4 + head.len() + 4) as u64;
         for e in episodes {
-            c.write_all(&(e.len() as u64).to_le_bytes())?;
-            c.write_all(e)?;
+            let encoded = e.encode();
+            c.write_all(&(encoded.len() as u64).to_le_bytes())?;
+            c.write_all(&encoded)?;
+            bytes += 8 + encoded.len() as u64;
         }
         let crc = c.crc();
         c.into_inner().write_all(&crc.to_le_bytes())?;
-        bytes = (MAGIC.len() + 4 + head.len() + 4) as u64
-            + episodes.iter().map(|e| 8 + e.len() as u64).sum::<u64>();
         Ok(())
     })
     .map_err(|e| match e {

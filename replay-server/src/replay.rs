@@ -3,13 +3,14 @@
 
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::Arc;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use wsc_node::method::Method;
 use wsc_proto::messages::{Admission, Episode, SampleReply, SampleRequest};
 use wsc_proto::stats::{GoalSourceFractions, PolicyLag, ReplayStats};
-use wsc_proto::{WireMessage, PROTOCOL_VERSION};
+use wsc_proto::PROTOCOL_VERSION;
 use wsc_tasks::Task;
 
 use crate::checkpoint::{self, Counters, Header};
@@ -288,9 +289,10 @@ impl Replay {
         SampleReply::Batch(batch)
     }
 
-    /// The checkpoint header and encoded episodes (taken under the lock; written outside it).
-    pub fn snapshot(&self) -> (Header, Vec<Vec<u8>>) {
-        let episodes: Vec<Vec<u8>> = self.store.episodes().map(|e| e.encode()).collect();
+    /// The checkpoint header and the stored episodes, shared (taken under the lock, cheaply: encoded
+    /// and written outside it, one at a time, so a checkpoint never holds a second copy of the store).
+    pub fn snapshot(&self) -> (Header, Vec<Arc<Episode>>) {
+        let episodes: Vec<Arc<Episode>> = self.store.episodes().cloned().collect();
         let header = Header {
             protocol_version: PROTOCOL_VERSION,
             task: self.task.name.to_string(),

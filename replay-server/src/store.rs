@@ -3,6 +3,7 @@
 //! transition keeps its episode's future for relabelling.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use wsc_proto::messages::Episode;
 
@@ -37,7 +38,8 @@ impl Shapes {
 #[derive(Debug)]
 pub struct EpisodeStore {
     capacity: u64,
-    episodes: VecDeque<Episode>,
+    /// Shared, so a checkpoint takes the store's contents under the lock without copying them.
+    episodes: VecDeque<Arc<Episode>>,
     /// `starts[i]` is the running transition count before `episodes[i]`; `end` follows the last one.
     starts: VecDeque<u64>,
     end: u64,
@@ -60,7 +62,7 @@ impl EpisodeStore {
         self.end - self.starts.front().copied().unwrap_or(self.end)
     }
 
-    pub fn episodes(&self) -> impl Iterator<Item = &Episode> {
+    pub fn episodes(&self) -> impl Iterator<Item = &Arc<Episode>> {
         self.episodes.iter()
     }
 
@@ -94,7 +96,7 @@ impl EpisodeStore {
         let steps = e.steps as u64;
         self.starts.push_back(self.end);
         self.end += steps;
-        self.episodes.push_back(e);
+        self.episodes.push_back(Arc::new(e));
         let mut evicted = 0;
         while self.transitions() > self.capacity && self.episodes.len() > 1 {
             let gone = self.episodes.pop_front().map_or(0, |e| e.steps as u64);
@@ -108,7 +110,7 @@ impl EpisodeStore {
     pub fn locate(&self, k: u64) -> (&Episode, usize) {
         let global = self.starts.front().copied().unwrap_or(0) + k;
         let i = self.starts.partition_point(|&s| s <= global) - 1;
-        (&self.episodes[i], (global - self.starts[i]) as usize)
+        (&*self.episodes[i], (global - self.starts[i]) as usize)
     }
 }
 
