@@ -633,12 +633,21 @@ fn vae_trains_draws_reconstructions_and_encodes() {
         model.to_str().unwrap(),
         "--epochs",
         "2",
+        "--batches-per-epoch",
+        "3",
         "--latents",
         "16",
+        "--likelihood",
+        "gaussian",
         "--threads",
         "1",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
+    let info = std::fs::read_to_string(model.join("model.json")).unwrap();
+    assert!(
+        info.contains("\"likelihood\": \"gaussian\"") && info.contains("\"batches_per_epoch\": 3"),
+        "{info}"
+    );
     assert!(
         stderr(&o).contains("beta=30"),
         "Pickup tasks default to beta 30: {}",
@@ -650,6 +659,7 @@ fn vae_trains_draws_reconstructions_and_encodes() {
         "losses.jsonl",
         "recon.png",
         "loss.png",
+        "factors.json",
     ] {
         assert!(model.join(file).exists(), "{file}");
     }
@@ -664,11 +674,12 @@ fn vae_trains_draws_reconstructions_and_encodes() {
         latents.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
+    // factors.json against NumPy's correlations of the same encodings with the eval factors.
     let report = numpy_check(
-        "import sys, numpy as np\nz = np.load(sys.argv[1] + '/z.npy')\nassert z.shape == (24, 16) and z.dtype == np.float32\nprint('ok')",
+        "import sys, json, numpy as np\nd = sys.argv[1]\nz = np.load(d + '/z.npy')\nassert z.shape == (24, 16) and z.dtype == np.float32\nf = np.load(d + '/data/eval.npz')['factors'].astype(np.float64)\nsaved = json.load(open(d + '/vae/factors.json'))\nassert len(saved) == f.shape[1]\nfor k, s in enumerate(saved):\n    r = [np.corrcoef(z[:, j].astype(np.float64), f[:, k])[0, 1] for j in range(16)]\n    r = [x if np.isfinite(x) else 0.0 for x in r]\n    if s['pearson'] is None:\n        assert max(np.abs(r)) == 0.0, (k, r)\n        continue\n    j = int(np.argmax(np.abs(r)))\n    assert abs(abs(s['pearson']) - abs(r[j])) < 1e-4, (k, s, j, r[j])\nprint('ok')",
         dir.path(),
     );
-    assert!(report.contains("ok"));
+    assert!(report.contains("ok"), "{report}");
     let scalars = wsc_tests::tensorboard_scalars(&model);
     assert_eq!(
         wsc_tests::steps(&scalars, "tensorboard", "loss/train"),

@@ -8,7 +8,8 @@
 //! No section depends on libtorch or MuJoCo, so the replay server reads the file without linking
 //! either.
 //!
-//! * [`actor`], [`replay`], [`learner`], [`sac`]: the sections.
+//! * [`actor`], [`replay`], [`learner`], [`sac`], [`vae`]: the sections; [`baselines`]: `[her]`,
+//!   `[rig]` and `[skewfit]`, each baseline's own VAE and skew.
 //! * [`method`]: the methods this build trains.
 //! * [`precision`]: the arithmetic a user asks for, resolved per CPU by `wsc_models::cpu`.
 //! * [`device`]: CPU or CUDA GPU for the trainers, resolved where they run by `wsc_models::device`.
@@ -19,6 +20,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub mod actor;
+pub mod baselines;
 pub mod device;
 pub mod learner;
 pub mod method;
@@ -26,12 +28,15 @@ pub mod precision;
 pub mod replay;
 pub mod sac;
 pub mod seconds;
+pub mod vae;
 
 use actor::ActorConfig;
+use baselines::{SkewFitConfig, VaeGoalsConfig};
 use learner::LearnerConfig;
 use method::Method;
 use replay::ReplayConfig;
 use sac::SacConfig;
+use vae::OnlineVaeConfig;
 
 /// A whole run file. `method` is top-level; `[sac]` is shared by the learner and the actors (the
 /// policy's shape and arithmetic); the other sections belong to one process kind each.
@@ -44,6 +49,11 @@ pub struct RunConfig {
     pub replay: ReplayConfig,
     pub learner: LearnerConfig,
     pub actor: ActorConfig,
+    /// The observation VAE's training on replay images in phase 2.
+    pub vae: OnlineVaeConfig,
+    pub her: VaeGoalsConfig,
+    pub rig: VaeGoalsConfig,
+    pub skewfit: SkewFitConfig,
 }
 
 impl Default for RunConfig {
@@ -54,6 +64,10 @@ impl Default for RunConfig {
             replay: ReplayConfig::default(),
             learner: LearnerConfig::default(),
             actor: ActorConfig::default(),
+            vae: OnlineVaeConfig::default(),
+            her: VaeGoalsConfig::default(),
+            rig: VaeGoalsConfig::default(),
+            skewfit: SkewFitConfig::default(),
         }
     }
 }
@@ -87,6 +101,10 @@ pub enum InvalidRun {
     Sac(#[from] sac::InvalidSac),
     #[error(transparent)]
     Learner(#[from] learner::LearnerConfigError),
+    #[error(transparent)]
+    Vae(#[from] vae::InvalidVae),
+    #[error(transparent)]
+    Baseline(#[from] baselines::InvalidBaseline),
 }
 
 impl RunConfig {
@@ -111,6 +129,10 @@ impl RunConfig {
         method::check(config.method)?;
         config.sac.validate()?;
         config.learner.validate()?;
+        config.vae.validate()?;
+        config.her.validate("her")?;
+        config.rig.validate("rig")?;
+        config.skewfit.validate()?;
         Ok(config)
     }
 
@@ -185,10 +207,25 @@ mod tests {
         );
         let err = refused(&dir, "method = \"rgi\"\n");
         assert!(err.contains("rgi"), "{err}");
+        // The same names on command lines.
+        assert_eq!("skewfit".parse(), Ok(Method::SkewFit));
+        let err = "rgi".parse::<Method>().unwrap_err();
+        assert!(err.contains("wsc, her, rig, skewfit"), "{err}");
         let err = refused(&dir, "[sac]\ntau = 0\n");
         assert!(err.contains("tau") && err.contains("[sac]"), "{err}");
         let err = refused(&dir, "[learner]\nbatch_size = 0\n");
         assert!(err.contains("batch_size"), "{err}");
+        let err = refused(&dir, "[skewfit]\npower = -2\n");
+        assert!(err.contains("skewfit.power"), "{err}");
+        let err = refused(&dir, "[rig.vae]\nlikelihood = \"normal\"\n");
+        assert!(err.contains("normal") && err.contains("gaussian"), "{err}");
+        let err = refused(&dir, "[vae]\nlr = 0\n");
+        assert!(err.contains("vae.lr"), "{err}");
+        let err = refused(&dir, "[vae]\nschedule = \"custom_schedule_3\"\n");
+        assert!(
+            err.contains("custom_schedule_3") && err.contains("custom_schedule_2"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -208,6 +245,11 @@ mod tests {
             "[replay.limiter]",
             "[learner]",
             "[actor]",
+            "[vae]",
+            "[her.vae]",
+            "[rig.vae]",
+            "[skewfit]",
+            "[skewfit.vae]",
         ] {
             assert!(text.contains(table), "{table} missing:\n{text}");
         }

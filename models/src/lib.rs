@@ -12,7 +12,9 @@
 //! * [`adam`]: Adam whose state can be checkpointed, so training resumes exactly.
 //! * [`metrics`]: Pearson correlations between latents and factors.
 //! * [`sac`]: soft actor-critic (twin Q, automatic entropy, tanh-Gaussian policy) with checkpoints.
-//! * [`vae`]: the observation beta-VAE and its training run.
+//! * [`vae`]: the observation beta-VAE (Bernoulli or Gaussian decoder, rlkit's density estimate) and
+//!   its training run.
+//! * [`online_vae`]: the VAE as phase 2 trains it on replay images: versions, batches, checkpoints.
 //! * [`weights`]: VarStore <-> wire [`Weights`](wsc_proto::messages::Weights) conversion.
 //!
 //! ```no_run
@@ -32,6 +34,7 @@ pub mod disentangle;
 pub mod init;
 pub mod metrics;
 mod native;
+pub mod online_vae;
 pub mod rank_pairing;
 pub mod sac;
 pub mod spectral_norm;

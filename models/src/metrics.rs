@@ -30,6 +30,38 @@ pub fn diagonal_correlations(latents: &[f32], factors: &[f32], k: usize) -> Vec<
         .collect()
 }
 
+/// For each factor, the latent dimension whose Pearson correlation with it is largest in magnitude,
+/// and that correlation (signed; NaN dimensions are skipped, and a factor no dimension correlates with
+/// gets dimension 0 and NaN). `latents` is row-major M x `l`, `factors` row-major M x `k`. This is how
+/// the paper reads an entangled VAE's latents against the true factors (its interpretability study
+/// sweeps the dimensions most correlated with the object's coordinates).
+pub fn most_correlated_dimensions(
+    latents: &[f32],
+    l: usize,
+    factors: &[f32],
+    k: usize,
+) -> Vec<(usize, f64)> {
+    let column = |m: &[f32], width: usize, j: usize| -> Vec<f64> {
+        m.iter()
+            .skip(j)
+            .step_by(width)
+            .map(|&v| f64::from(v))
+            .collect()
+    };
+    let dims: Vec<Vec<f64>> = (0..l).map(|d| column(latents, l, d)).collect();
+    (0..k)
+        .map(|j| {
+            let factor = column(factors, k, j);
+            dims.iter()
+                .enumerate()
+                .map(|(d, x)| (d, pearson(x, &factor)))
+                .filter(|(_, r)| r.is_finite())
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .unwrap_or((0, f64::NAN))
+        })
+        .collect()
+}
+
 /// Per factor, the fraction of labelled pairs whose latents are ordered as their rank label says
 /// (label 1: the first image's factor is the smaller), over the pairs whose label is `known` (all when
 /// `None`); `None` for factors without labels or without a known label. It needs only the weak labels,
@@ -65,6 +97,24 @@ pub fn pair_agreement(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_most_correlated_dimension_is_found_per_factor_with_its_sign() {
+        // Three latent dimensions: a constant, minus factor 1, and factor 0 plus a little of factor 1.
+        let rows: Vec<(f32, f32)> = (0..20).map(|i| (i as f32, ((i * 7) % 11) as f32)).collect();
+        let factors: Vec<f32> = rows.iter().flat_map(|&(a, b)| [a, b]).collect();
+        let latents: Vec<f32> = rows
+            .iter()
+            .flat_map(|&(a, b)| [1.0, -b, a + 0.1 * b])
+            .collect();
+        let best = most_correlated_dimensions(&latents, 3, &factors, 2);
+        assert_eq!(best[0].0, 2);
+        assert!(best[0].1 > 0.99, "{best:?}");
+        assert_eq!(best[1].0, 1);
+        assert!((best[1].1 + 1.0).abs() < 1e-12, "{best:?}");
+        let none = most_correlated_dimensions(&[1.0; 20], 1, &factors, 2);
+        assert!(none.iter().all(|&(d, r)| d == 0 && r.is_nan()));
+    }
 
     #[test]
     fn pearson_matches_hand_computed_values() {

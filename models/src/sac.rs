@@ -25,6 +25,7 @@ use crate::adam::Adam;
 use crate::compute::Precision;
 use crate::cpu::{Bf16Work, PrecisionError, ResolvePrecision};
 use crate::weights::{self, WeightsError};
+use crate::weights::{copy_into, sorted_variables};
 
 mod critic;
 use critic::TwinCritic;
@@ -611,37 +612,6 @@ impl Sac {
 fn io_error(path: &Path) -> impl FnOnce(tch::TchError) -> SacError {
     let path = path.display().to_string();
     move |source| SacError::Io { path, source }
-}
-
-/// A store's variables by name, in name order.
-fn sorted_variables(vs: &nn::VarStore) -> Vec<(String, Tensor)> {
-    let mut named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
-    named.sort_by(|a, b| a.0.cmp(&b.0));
-    named
-}
-
-/// Copies saved tensors into the variables of `vs` by name, checking shapes.
-fn copy_into(
-    vs: &nn::VarStore,
-    saved: &HashMap<String, Tensor>,
-    source: &Path,
-) -> Result<(), tch::TchError> {
-    tch::no_grad(|| {
-        for (name, mut var) in vs.variables() {
-            let value = saved.get(&name).ok_or_else(|| {
-                tch::TchError::TensorNameNotFound(name.clone(), source.display().to_string())
-            })?;
-            if value.size() != var.size() {
-                return Err(tch::TchError::Shape(format!(
-                    "{name}: saved {:?}, network has {:?}",
-                    value.size(),
-                    var.size()
-                )));
-            }
-            var.copy_(value);
-        }
-        Ok(())
-    })
 }
 
 #[cfg(test)]

@@ -4,13 +4,19 @@
 //! Encoder: conv 16 k5 s3 (15x15), conv 32 k3 s2 (7x7), conv 64 k3 s2 (3x3), ReLU after each, flatten
 //! (576), linear 576; heads mu = linear(576 -> L) and logvar = log(1e-3) + |linear(576 -> L)|.
 //! Decoder: linear(L -> 576), ReLU, (64, 3, 3), conv-transpose 32 k3 s2 (7), 16 k3 s2 (15), 3 k6 s3 (48),
-//! ReLU between, sigmoid output. Loss: Bernoulli negative log-likelihood summed over the 6912 pixel values
-//! + beta * KL summed over latent dimensions, both averaged over the batch.
+//! ReLU between. Loss: reconstruction negative log-likelihood + beta * KL summed over latent
+//! dimensions, both averaged over the batch, with one of rlkit's two decoders ([`Likelihood`]):
+//! * `bernoulli` (the default): sigmoid output, binary cross-entropy summed over the 6912 pixel values
+//!   (rlkit's mean times the image length);
+//! * `gaussian`: rlkit's `gaussian_identity_variance`, the output clamped to [0, 1] and the per-pixel
+//!   *mean* squared error, which is what rlkit's Skew-Fit and RIG examples train with.
 //!
-//! Why summed: rlkit's `ConvVAE` defaults to the Bernoulli decoder, whose log-likelihood is the mean
-//! binary cross-entropy times the image length. A per-pixel *mean* reconstruction term against beta 20
-//! on a 256-d KL makes every latent cost more than any picture detail repays: trained that way on push1
-//! the VAE collapsed to the mean image (KL 0.14 nats), which would leave the policy blind.
+//! Why Bernoulli for WSC's 256-d VAE: a per-pixel mean reconstruction term against beta 20 on a 256-d
+//! KL makes every latent cost more than any picture detail repays: trained that way on push1 the VAE
+//! collapsed to the mean image (KL 0.14 nats), which would leave the policy blind.
+//!
+//! [`Vae::log_density`] is rlkit's importance-sampled estimate of log p(x), which Skew-Fit raises to
+//! its power to weight replay images.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -26,11 +32,17 @@ use tch::{nn, Device, Kind, Tensor};
 use crate::adam::Adam;
 use crate::rank_pairing::images_to_tensor;
 
+pub use wsc_config::baselines::Likelihood;
+
 /// Settings with the reference defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct VaeConfig {
     /// Latent size (reference `representation_size` 256).
     pub latents: i64,
+    /// The decoder's distribution (absent in the `model.json` of VAEs trained before the choice
+    /// existed, which were all Bernoulli).
+    #[serde(default)]
+    pub likelihood: Likelihood,
     /// KL weight: 20 for Push and Door, 30 for Pickup.
     pub beta: f64,
     pub batch: i64,
@@ -48,6 +60,7 @@ impl Default for VaeConfig {
         // Reference pretraining: 1000 epochs of 100 batches of 128.
         Self {
             latents: 256,
+            likelihood: Likelihood::Bernoulli,
             beta: 20.0,
             batch: 128,
             lr: 1e-3,
@@ -125,10 +138,16 @@ pub struct Vae {
     decode_fc: nn::Linear,
     deconvs: [Conv; 3],
     pub latents: i64,
+    pub likelihood: Likelihood,
 }
 
 impl Vae {
+    /// A VAE with the Bernoulli decoder.
     pub fn new(path: nn::Path, latents: i64) -> Self {
+        Self::with_likelihood(path, latents, Likelihood::Bernoulli)
+    }
+
+    pub fn with_likelihood(path: nn::Path, latents: i64, likelihood: Likelihood) -> Self {
         Self {
             convs: [
                 Conv::new(&path / "conv0", 3, 16, 5, 3, false),
@@ -145,6 +164,7 @@ impl Vae {
                 Conv::new(&path / "deconv2", 16, 3, 6, 3, true),
             ],
             latents,
+            likelihood,
         }
     }
 
@@ -167,13 +187,17 @@ impl Vae {
         (mu, logvar)
     }
 
-    /// Reconstruction in [0, 1] of latents z.
+    /// Reconstruction in [0, 1] of latents z: the decoder distribution's mean.
     pub fn decode(&self, z: &Tensor) -> Tensor {
-        self.decode_logits(z).sigmoid()
+        match self.likelihood {
+            Likelihood::Bernoulli => self.decoder_output(z).sigmoid(),
+            Likelihood::Gaussian => self.decoder_output(z).clamp(0.0, 1.0),
+        }
     }
 
-    /// Pre-sigmoid decoder output (the Bernoulli logits).
-    fn decode_logits(&self, z: &Tensor) -> Tensor {
+    /// The last layer's output before the distribution's link: Bernoulli logits, or the Gaussian
+    /// mean before clamping.
+    fn decoder_output(&self, z: &Tensor) -> Tensor {
         let h = z.apply(&self.decode_fc).relu().view([-1, 64, 3, 3]);
         let last = self.deconvs.len() - 1;
         let h = self.deconvs.iter().enumerate().fold(h, |h, (i, c)| {
@@ -200,15 +224,72 @@ impl Vae {
         let (mu, logvar) = self.encode(x);
         let z = &mu + Tensor::randn_like(&mu) * (&logvar * 0.5).exp();
         let images = x.size()[0] as f64;
-        let reconstruction = self
-            .decode_logits(&z)
-            .binary_cross_entropy_with_logits::<Tensor>(x, None, None, tch::Reduction::Sum)
-            / images;
+        let reconstruction = match self.likelihood {
+            Likelihood::Bernoulli => {
+                self.decoder_output(&z)
+                    .binary_cross_entropy_with_logits::<Tensor>(x, None, None, tch::Reduction::Sum)
+                    / images
+            }
+            Likelihood::Gaussian => self.decode(&z).mse_loss(x, tch::Reduction::Mean),
+        };
         let kl = ((&logvar.exp() + mu.square() - 1.0 - &logvar) * 0.5)
             .sum_dim_intlist(1, false, Kind::Float)
             .mean(Kind::Float);
         (&reconstruction + &kl * beta, reconstruction, kl)
     }
+
+    /// rlkit's importance-sampled estimate of log p(x) per image (`compute_p_x_np_to_np` with
+    /// `importance_sampling`): for `samples` draws z_k ~ q(z | x), the mean over k of
+    /// log p(z_k) - log q(z_k | x) + log p(x | z_k), with p(z) = N(0, I). It is the mean of the
+    /// log-weights (a `samples`-draw ELBO), not the log of their mean, as rlkit computes it; and the
+    /// Gaussian decoder's log-density takes its unit "log-variance" output as rlkit does, so its
+    /// variance is e, not 1 (the scale differs from the training loss; Skew-Fit's weights only need
+    /// the estimate's order). Draws come from torch's generator.
+    pub fn log_density(&self, x: &Tensor, samples: i64) -> Tensor {
+        tch::no_grad(|| {
+            let n = x.size()[0];
+            let (mu, logvar) = self.encode(x);
+            let std = (&logvar * 0.5).exp();
+            let flat = x.reshape([n, -1]);
+            let mut total = Tensor::zeros([n], (Kind::Float, x.device()));
+            for _ in 0..samples.max(1) {
+                let eps = Tensor::randn_like(&mu);
+                let z = &mu + &eps * &std;
+                let decoded = self.decode(&z).reshape([n, -1]);
+                total += log_weight(self.likelihood, &flat, &mu, &logvar, &eps, &decoded);
+            }
+            total / samples.max(1) as f64
+        })
+    }
+}
+
+/// log p(z) - log q(z | x) + log p(x | z) per row, for z = mu + eps * exp(logvar / 2) and the
+/// decoder's mean `decoded` at z (rows of flattened images, like `x`).
+fn log_weight(
+    likelihood: Likelihood,
+    x: &Tensor,
+    mu: &Tensor,
+    logvar: &Tensor,
+    eps: &Tensor,
+    decoded: &Tensor,
+) -> Tensor {
+    let half_log_tau = 0.5 * std::f64::consts::TAU.ln();
+    let rows = |t: Tensor| t.sum_dim_intlist(1, false, Kind::Float);
+    let z = mu + eps * (logvar * 0.5).exp();
+    let log_p_z = rows(z.square() * -0.5 - half_log_tau);
+    // (z - mu) / std is eps by construction.
+    let log_q_z = rows(eps.square() * -0.5 - (logvar * 0.5) - half_log_tau);
+    let log_d = match likelihood {
+        Likelihood::Bernoulli => {
+            let p_x: Tensor = x * decoded + (1.0 - x) * (1.0 - decoded) + 1e-8;
+            rows(p_x.log())
+        }
+        // log N(x; mean, e) per pixel: -(x - mean)^2 / (2e) - 1/2 - log(2 pi) / 2.
+        Likelihood::Gaussian => {
+            rows((x - decoded).square() * (-0.5 / std::f64::consts::E) - 0.5 - half_log_tau)
+        }
+    };
+    log_p_z - log_q_z + log_d
 }
 
 /// `model.json` of a VAE output folder.
@@ -278,7 +359,7 @@ pub fn train(
     })?;
     tch::manual_seed(config.seed as i64);
     let mut vs = nn::VarStore::new(device);
-    let vae = Vae::new(vs.root(), config.latents);
+    let vae = Vae::with_likelihood(vs.root(), config.latents, config.likelihood);
     let mut adam = Adam::new(&vs, config.lr, 0.9, 0.999);
     let all = images_to_tensor(images, device);
     let rows = |picks: &[i64]| Tensor::from_slice(picks).to_device(device);
@@ -389,7 +470,7 @@ pub fn read_info(dir: &Path) -> Result<VaeInfo, VaeError> {
 pub fn load(dir: &Path) -> Result<(VaeInfo, nn::VarStore, Vae), VaeError> {
     let info = read_info(dir)?;
     let mut vs = nn::VarStore::new(Device::Cpu);
-    let vae = Vae::new(vs.root(), info.latents as i64);
+    let vae = Vae::with_likelihood(vs.root(), info.latents as i64, info.config.likelihood);
     let weights = dir.join("vae.safetensors");
     vs.load(&weights).map_err(|source| VaeError::Torch {
         path: weights.clone(),
@@ -423,6 +504,86 @@ mod tests {
         assert!(logvar.min().double_value(&[]) >= (1e-3f64).ln() - 1e-6);
         let y = vae.decode(&mu);
         assert_eq!(y.size(), [3, 3, 48, 48]);
+    }
+
+    /// The log-weight against the same sums written out in f64, one number at a time.
+    #[test]
+    fn the_log_weight_is_the_densities_of_rlkits_estimate() {
+        let (n, l, d) = (3usize, 4usize, 5usize);
+        let values = |len: usize, scale: f64, shift: f64| -> Vec<f64> {
+            (0..len)
+                .map(|i| (i as f64 * 0.7385).sin() * scale + shift)
+                .collect()
+        };
+        let (mu, logvar, eps) = (
+            values(n * l, 1.5, 0.1),
+            values(n * l, 1.0, -0.5),
+            values(n * l, 1.2, 0.0),
+        );
+        let x: Vec<f64> = values(n * d, 0.45, 0.5);
+        let decoded: Vec<f64> = values(n * d, 0.4, 0.5)
+            .iter()
+            .map(|v| v * 0.9 + 0.03)
+            .collect();
+        let t = |v: &[f64], cols: usize| {
+            Tensor::from_slice(v)
+                .to_kind(Kind::Float)
+                .view([n as i64, cols as i64])
+        };
+        let ln_2pi = std::f64::consts::TAU.ln();
+        for likelihood in [Likelihood::Bernoulli, Likelihood::Gaussian] {
+            let got = log_weight(
+                likelihood,
+                &t(&x, d),
+                &t(&mu, l),
+                &t(&logvar, l),
+                &t(&eps, l),
+                &t(&decoded, d),
+            );
+            for row in 0..n {
+                let mut expected = 0.0;
+                for j in row * l..(row + 1) * l {
+                    let std = (logvar[j] / 2.0).exp();
+                    let z = mu[j] + eps[j] * std;
+                    let log_p = -z * z / 2.0 - ln_2pi / 2.0;
+                    let log_q = -((z - mu[j]) / std).powi(2) / 2.0 - std.ln() - ln_2pi / 2.0;
+                    expected += log_p - log_q;
+                }
+                for j in row * d..(row + 1) * d {
+                    expected += match likelihood {
+                        Likelihood::Bernoulli => {
+                            (x[j] * decoded[j] + (1.0 - x[j]) * (1.0 - decoded[j]) + 1e-8).ln()
+                        }
+                        Likelihood::Gaussian => {
+                            let var = std::f64::consts::E;
+                            -(x[j] - decoded[j]).powi(2) / (2.0 * var)
+                                - var.ln() / 2.0
+                                - ln_2pi / 2.0
+                        }
+                    };
+                }
+                let value = got.double_value(&[row as i64]);
+                assert!(
+                    (value - expected).abs() < 1e-4 * (1.0 + expected.abs()),
+                    "{likelihood:?} row {row}: {value} against {expected}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn log_density_gives_one_finite_number_per_image_for_both_decoders() {
+        for likelihood in [Likelihood::Bernoulli, Likelihood::Gaussian] {
+            tch::manual_seed(3);
+            let vs = nn::VarStore::new(Device::Cpu);
+            let vae = Vae::with_likelihood(vs.root(), 4, likelihood);
+            let x = Tensor::rand([5, 3, 48, 48], (Kind::Float, Device::Cpu));
+            let a = vae.log_density(&x, 10);
+            assert_eq!(a.size(), [5]);
+            assert!(bool::try_from(a.isfinite().all()).unwrap());
+            let y = vae.decode(&vae.encode(&x).0);
+            assert!(y.min().double_value(&[]) >= 0.0 && y.max().double_value(&[]) <= 1.0);
+        }
     }
 
     #[test]

@@ -2,6 +2,9 @@
 //! than libtorch's archive format, so a message stays readable across libtorch versions and by tools
 //! that have no torch at all.
 
+use std::collections::HashMap;
+use std::path::Path;
+
 use tch::{nn::VarStore, Kind, Tensor};
 use wsc_proto::messages::{NamedTensor, Weights};
 
@@ -23,9 +26,7 @@ pub enum WeightsError {
 
 /// Copies every variable of `vs` (sorted by name, so the bytes are deterministic) into a message.
 pub fn to_wire(vs: &VarStore, network: &str, version: u64) -> Result<Weights, WeightsError> {
-    let mut variables: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
-    variables.sort_by(|a, b| a.0.cmp(&b.0));
-    let tensors = variables
+    let tensors = sorted_variables(vs)
         .into_iter()
         .map(|(name, tensor)| {
             let shape = tensor.size().iter().map(|&d| d as u32).collect();
@@ -79,6 +80,37 @@ pub fn load_wire(vs: &VarStore, weights: &Weights) -> Result<(), WeightsError> {
 
 fn var_shape(shape: &[u32]) -> Vec<i64> {
     shape.iter().map(|&d| d as i64).collect()
+}
+
+/// A store's variables by name, in name order.
+pub(crate) fn sorted_variables(vs: &VarStore) -> Vec<(String, Tensor)> {
+    let mut named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    named
+}
+
+/// Copies saved tensors into the variables of `vs` by name, checking shapes.
+pub(crate) fn copy_into(
+    vs: &VarStore,
+    saved: &HashMap<String, Tensor>,
+    source: &Path,
+) -> Result<(), tch::TchError> {
+    tch::no_grad(|| {
+        for (name, mut var) in vs.variables() {
+            let value = saved.get(&name).ok_or_else(|| {
+                tch::TchError::TensorNameNotFound(name.clone(), source.display().to_string())
+            })?;
+            if value.size() != var.size() {
+                return Err(tch::TchError::Shape(format!(
+                    "{name}: saved {:?}, network has {:?}",
+                    value.size(),
+                    var.size()
+                )));
+            }
+            var.copy_(value);
+        }
+        Ok(())
+    })
 }
 
 #[cfg(test)]

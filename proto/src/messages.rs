@@ -133,6 +133,9 @@ pub enum SampleKind {
 }
 
 impl SampleKind {
+    /// Every method the protocol names.
+    pub const ALL: [SampleKind; 4] = [Self::Wsc, Self::Her, Self::Rig, Self::SkewFit];
+
     pub fn name(self) -> &'static str {
         match self {
             Self::Wsc => "wsc",
@@ -145,6 +148,23 @@ impl SampleKind {
     /// Whether goals live in the observation VAE's latent space (every method but WSC).
     pub fn goals_in_vae_space(self) -> bool {
         self != Self::Wsc
+    }
+}
+
+impl std::str::FromStr for SampleKind {
+    type Err = String;
+
+    /// A method by its name in run files, or an error listing the names.
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown method {s:?}; the methods are {}",
+                    Self::ALL.map(Self::name).join(", ")
+                )
+            })
     }
 }
 
@@ -307,6 +327,8 @@ pub struct Weights {
 impl Weights {
     /// [`Weights::network`] of the SAC policy.
     pub const POLICY: &'static str = "policy";
+    /// [`Weights::network`] of the observation VAE trained online.
+    pub const VAE: &'static str = "vae";
 }
 
 impl WireMessage for Weights {

@@ -229,7 +229,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
     }
     let interpretability = if args.grid >= 2 && args.interpret_seeds >= 1 {
-        super::interpret::study(&mut env, &agent, args.grid, args.interpret_seeds, &args.run)?
+        let goal_images = super::interpret::GoalImages {
+            images: &goals.images,
+            factors: goal_factors,
+        };
+        super::interpret::study(
+            &mut env,
+            &agent,
+            args.grid,
+            args.interpret_seeds,
+            goal_images,
+            &args.run,
+        )?
     } else {
         None
     };

@@ -4,6 +4,13 @@
 //! latent goal dimension predicts the final object coordinate (Pearson). `interpret.png` draws the
 //! object trajectories over the first frame, coloured by grid goal.
 //!
+//! For the methods whose goals are VAE latents, the paper sweeps "the latent dimensions that have the
+//! highest correlations with the true object XY positions". Here those are found on the evaluation goal
+//! images (their VAE means against their true factors), each swept from the 5th to the 95th percentile
+//! of its values there (the counterpart of `[z_min, z_max]`), oriented so that the sweep runs the way the
+//! object's coordinate grows, with every other dimension held at the goal images' mean encoding (the
+//! paper does not say; this is a goal the encoder actually produces).
+//!
 //! Trajectories are drawn in image coordinates through a table-plane homography fitted here from
 //! rendered frames: the puck is placed at known positions with `Env::set_factors` and its blue pixels
 //! located, so the drawing needs no knowledge of the camera model.
@@ -26,6 +33,110 @@ pub struct Interpretability {
     pub seeds: usize,
     /// Pearson between goal dimension k (of I) and the final coordinate of factor I_k.
     pub pearson: Vec<(String, f64)>,
+    /// VAE-space goals: the two swept latent dimensions and how they were chosen.
+    pub vae_dimensions: Option<Vec<SweptDimension>>,
+}
+
+/// One latent dimension of a VAE-space sweep.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweptDimension {
+    pub factor: String,
+    pub dimension: usize,
+    /// Its Pearson with the factor on the goal images (the sweep runs along the sign).
+    pub pearson_on_goal_images: f64,
+    /// The sweep's ends: the 5th and 95th percentiles of the dimension on the goal images.
+    pub low: f32,
+    pub high: f32,
+}
+
+/// Where grid goals (normalised `[0, 1]^2`) lie in the goal space.
+enum Sweep {
+    /// WSC: the grid is the normalised goal space itself.
+    Disentangled,
+    /// VAE latents: the grid runs along two dimensions; the rest stay at `base`.
+    Vae {
+        base: Vec<f32>,
+        dimensions: Vec<SweptDimension>,
+    },
+}
+
+impl Sweep {
+    fn goal(&self, g: [f32; 2]) -> Vec<f32> {
+        match self {
+            Self::Disentangled => g.to_vec(),
+            Self::Vae { base, dimensions } => {
+                let mut goal = base.clone();
+                for (d, s) in dimensions.iter().enumerate() {
+                    let t = if s.pearson_on_goal_images >= 0.0 {
+                        g[d]
+                    } else {
+                        1.0 - g[d]
+                    };
+                    goal[s.dimension] = s.low + (s.high - s.low) * t;
+                }
+                goal
+            }
+        }
+    }
+
+    /// The VAE sweep from the goal images' encodings (`achieved`, M x `dim`) and true factors
+    /// (M x `k`) for the factors `interest`; the second factor takes the best dimension the first did
+    /// not.
+    fn vae(
+        achieved: &[f32],
+        dim: usize,
+        factors: &[f32],
+        k: usize,
+        interest: [usize; 2],
+        names: [&str; 2],
+    ) -> anyhow::Result<Self> {
+        let m = achieved.len() / dim.max(1);
+        if m < 3 || dim < 2 {
+            bail!("a VAE-space sweep needs at least 3 goal images and 2 latent dimensions");
+        }
+        let column = |j: usize, width: usize, values: &[f32]| -> Vec<f32> {
+            values.iter().skip(j).step_by(width).copied().collect()
+        };
+        let mut dimensions = Vec::new();
+        for (factor, name) in interest.into_iter().zip(names) {
+            let target: Vec<f64> = column(factor, k, factors)
+                .iter()
+                .map(|&v| f64::from(v))
+                .collect();
+            let (dimension, r) = (0..dim)
+                .filter(|d| {
+                    dimensions
+                        .iter()
+                        .all(|s: &SweptDimension| s.dimension != *d)
+                })
+                .map(|d| {
+                    let x: Vec<f64> = column(d, dim, achieved)
+                        .iter()
+                        .map(|&v| f64::from(v))
+                        .collect();
+                    (d, pearson(&x, &target))
+                })
+                .filter(|(_, r)| r.is_finite())
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .with_context(|| {
+                    format!("no latent dimension varies with {name} on the goal images")
+                })?;
+            let mut values = column(dimension, dim, achieved);
+            values.sort_by(f32::total_cmp);
+            let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
+            dimensions.push(SweptDimension {
+                factor: name.to_string(),
+                dimension,
+                pearson_on_goal_images: r,
+                low: at(0.05),
+                high: at(0.95),
+            });
+        }
+        let base = (0..dim)
+            .map(|d| column(d, dim, achieved).iter().sum::<f32>() / m as f32)
+            .collect();
+        Ok(Self::Vae { base, dimensions })
+    }
 }
 
 fn pearson(x: &[f64], y: &[f64]) -> f64 {
@@ -139,26 +250,44 @@ fn calibrate(env: &mut Env) -> anyhow::Result<[f64; 8]> {
     fit_homography(&points).context("calibration points are degenerate")
 }
 
-/// Runs the study for a Push task, writing `interpret.png` into `out_dir`; `None` for other families
-/// and for goal spaces without an interpretable axis per factor (RIG's VAE latents).
+/// The evaluation goal images and their true factors (row-major M x K), from which a VAE-space sweep
+/// chooses its dimensions.
+pub struct GoalImages<'a> {
+    pub images: &'a [u8],
+    pub factors: &'a [f32],
+}
+
+/// Runs the study for a Push task with two factors of interest, writing `interpret.png` into
+/// `out_dir`; `None` for other tasks.
 pub fn study(
     env: &mut Env,
     agent: &Agent,
     grid: usize,
     seeds: usize,
+    goal_images: GoalImages<'_>,
     out_dir: &Path,
 ) -> anyhow::Result<Option<Interpretability>> {
     let task = env.task();
-    if !matches!(task.family, Family::Push { .. })
-        || task.interest().len() != 2
-        || agent.method().goals_in_vae_space()
-    {
+    if !matches!(task.family, Family::Push { .. }) || task.interest().len() != 2 {
         return Ok(None);
     }
     let homography = calibrate(env)?;
     let interest = task.interest();
     let specs = task.factors();
     let k = specs.len();
+    let sweep = if agent.method().goals_in_vae_space() {
+        let (_, achieved) = agent.observe_many(goal_images.images);
+        Sweep::vae(
+            &achieved,
+            agent.goal_dim(),
+            goal_images.factors,
+            k,
+            [interest[0], interest[1]],
+            [&specs[interest[0]].name, &specs[interest[1]].name],
+        )?
+    } else {
+        Sweep::Disentangled
+    };
     let (mut goals, mut finals) = (vec![Vec::new(); 2], vec![Vec::new(); 2]);
     let mut first_frame = Vec::new();
     let mut trajectories = Vec::new();
@@ -167,7 +296,7 @@ pub fn study(
             for gj in 0..grid {
                 let g = [gi as f32 / (grid - 1) as f32, gj as f32 / (grid - 1) as f32];
                 let goal = Goal {
-                    latent: g.to_vec(),
+                    latent: sweep.goal(g),
                     factors: None,
                 };
                 let r = run_episode(
@@ -217,6 +346,16 @@ pub fn study(
         })
         .collect();
     let names = [&specs[interest[0]].name, &specs[interest[1]].name];
+    let axes = match &sweep {
+        Sweep::Disentangled => format!(
+            "colour: red = goal dimension 0 ({}), blue = goal dimension 1 ({})",
+            names[0], names[1]
+        ),
+        Sweep::Vae { dimensions, .. } => format!(
+            "colour: red = VAE dimension {} (most correlated with {}), blue = VAE dimension {} ({})",
+            dimensions[0].dimension, names[0], dimensions[1].dimension, names[1]
+        ),
+    };
     let figure = TrajectoryFigure {
         title: format!("{}: where the policy takes the goal factors", task.name),
         background: RgbView::new(SIZE as u32, SIZE as u32, &first_frame),
@@ -227,10 +366,7 @@ pub fn study(
                 "{} goals on a {grid} x {grid} grid of the goal space, one episode each",
                 grid * grid
             ),
-            format!(
-                "colour: red = goal dimension 0 ({}), blue = goal dimension 1 ({})",
-                names[0], names[1]
-            ),
+            axes,
         ],
     };
     wsc_plots::write_trajectory_figure(&figure, &out_dir.join("interpret.png"))?;
@@ -238,6 +374,10 @@ pub fn study(
         grid,
         seeds,
         pearson,
+        vae_dimensions: match sweep {
+            Sweep::Disentangled => None,
+            Sweep::Vae { dimensions, .. } => Some(dimensions),
+        },
     }))
 }
 
@@ -265,5 +405,36 @@ mod tests {
             assert!((r.0 - q.0).abs() < 1e-6 && (r.1 - q.1).abs() < 1e-6);
         }
         assert!((pearson(&[1.0, 2.0, 3.0], &[2.0, 4.0, 6.5]) - 0.9988).abs() < 1e-3);
+    }
+
+    #[test]
+    fn a_vae_sweep_runs_along_the_dimensions_most_correlated_with_the_factors() {
+        // Goal images with factors (a, b) and 3 latent dimensions: noise, -a, and b + a / 10.
+        let (mut achieved, mut factors) = (Vec::new(), Vec::new());
+        for i in 0..21 {
+            let (a, b) = (i as f32 / 20.0, ((i * 7) % 21) as f32 / 20.0);
+            factors.extend([a, b, 0.5]);
+            achieved.extend([((i * 13) % 5) as f32, -a, b + a / 10.0]);
+        }
+        let sweep = Sweep::vae(&achieved, 3, &factors, 3, [0, 1], ["a", "b"]).unwrap();
+        let Sweep::Vae { base, dimensions } = &sweep else {
+            panic!("a VAE sweep");
+        };
+        assert_eq!((dimensions[0].dimension, dimensions[1].dimension), (1, 2));
+        assert!(dimensions[0].pearson_on_goal_images < -0.99);
+        assert!(dimensions[1].pearson_on_goal_images > 0.9);
+        assert_eq!((dimensions[0].low, dimensions[0].high), (-0.95, -0.05));
+        // Growing grid coordinates move the goal the way the factors grow: dimension 1 is -a, so it
+        // falls; the untouched dimension stays at the mean encoding.
+        let (g0, g1) = (sweep.goal([0.0, 0.0]), sweep.goal([1.0, 1.0]));
+        assert!(
+            (g0[1] + 0.05).abs() < 1e-6 && (g1[1] + 0.95).abs() < 1e-6,
+            "{g0:?} {g1:?}"
+        );
+        assert!(g1[2] > g0[2]);
+        assert_eq!((g0[0], g1[0]), (base[0], base[0]));
+        assert_eq!(Sweep::Disentangled.goal([0.25, 0.5]), vec![0.25, 0.5]);
+        // Nothing to sweep along when no dimension varies.
+        assert!(Sweep::vae(&[1.0; 63], 3, &factors, 3, [0, 1], ["a", "b"]).is_err());
     }
 }

@@ -4,9 +4,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
+use wsc_config::baselines::{BaselineVae, SceneFamily};
 use wsc_config::device::DeviceChoice;
+use wsc_envs::{Family, Task};
 use wsc_models::rank_pairing::images_to_tensor;
-use wsc_models::vae::{self, VaeConfig};
+use wsc_models::vae::{self, Likelihood, VaeConfig};
 
 use wsc_plots::{ImageGrid, LineFigure, RgbView, Series, Tile};
 
@@ -24,12 +26,25 @@ pub struct Args {
     epochs: u64,
     #[arg(long, default_value_t = 100)]
     batches_per_epoch: u64,
-    /// KL weight [default: 30 for Pickup tasks, else 20].
+    /// The method whose observation VAE this is: wsc (the policy's 256-d encoder), or a baseline whose
+    /// VAE is also its goal space (her, rig, skewfit: their `[M.vae]` of --config, by default the paper's
+    /// size for the task family with WSC's VAE's decoder and beta). The flags below override it.
+    #[arg(long, default_value = "wsc")]
+    method: wsc_config::method::Method,
+    /// Run configuration file whose `[her]`, `[rig]` or `[skewfit]` section sets a baseline's VAE.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// KL weight [default: the method's; for wsc 30 on Pickup tasks, else 20].
     #[arg(long)]
     beta: Option<f64>,
-    /// Latent size.
-    #[arg(long, default_value_t = 256)]
-    latents: i64,
+    /// Latent size [default: the method's; for wsc 256].
+    #[arg(long)]
+    latents: Option<i64>,
+    /// The decoder's distribution: bernoulli (binary cross-entropy summed over pixels) or gaussian
+    /// (rlkit's unit-variance decoder: mean squared error per pixel, as its Skew-Fit examples train)
+    /// [default: the method's; for wsc bernoulli].
+    #[arg(long)]
+    likelihood: Option<Likelihood>,
     /// Seed of the initial weights, the held-out split, the batches and the latent noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -46,25 +61,29 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let data =
         wsc_envs::dataset::load(&path).with_context(|| format!("reading {}", path.display()))?;
     let task = task_name(&path);
-    let beta = args.beta.unwrap_or(if task.starts_with("pickup") {
-        30.0
-    } else {
-        20.0
-    });
+    let defaults = method_defaults(args.method, args.config.as_deref(), &task)?;
+    let beta = args.beta.unwrap_or(defaults.beta);
+    let latents = args.latents.unwrap_or(i64::from(defaults.latents));
+    let likelihood = args.likelihood.unwrap_or(defaults.likelihood);
     super::set_torch_threads(args.threads);
     let device = wsc_models::device::resolve(args.device, "--device")?;
     let config = VaeConfig {
-        latents: args.latents,
+        latents,
+        likelihood,
         beta,
         epochs: args.epochs,
+        batches_per_epoch: args.batches_per_epoch,
         seed: args.seed,
         ..Default::default()
     };
     tracing::info!(
         images = data.len(),
         beta,
-        latents = args.latents,
+        latents,
+        likelihood = likelihood.name(),
+        method = args.method.name(),
         epochs = args.epochs,
+        batches_per_epoch = args.batches_per_epoch,
         "training the observation VAE"
     );
     let (_vs, vae, records) = vae::train(&config, &data.images, device, &args.out, |r| {
@@ -126,6 +145,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let chart = args.out.join("loss.png");
     wsc_plots::write_line_figure(&figure, &chart)
         .with_context(|| format!("writing {}", chart.display()))?;
+    let factors = eval_correlations(&vae, &args.data, &args.out)?;
     let last = records.last().context("no epoch ran")?;
     println!(
         "trained {} epochs into {}: train loss {:.4} (reconstruction {:.1}, KL {:.2}), test loss {:.4}",
@@ -136,7 +156,97 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         last.train_kl,
         last.test_loss
     );
+    if let Some(factors) = factors {
+        let shown: Vec<String> = factors
+            .iter()
+            .map(|f| format!("{} {:.2} (dim {})", f.factor, f.pearson, f.dimension))
+            .collect();
+        println!(
+            "eval images, per factor the latent dimension most correlated with it (Pearson): {}",
+            shown.join(", ")
+        );
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// One factor's most correlated latent dimension, in `factors.json`.
+#[derive(Debug, serde::Serialize)]
+struct FactorCorrelation {
+    factor: String,
+    dimension: usize,
+    pearson: f64,
+}
+
+/// Whether the VAE represents each true factor at all: on the dataset's eval images (held out from
+/// training), the latent dimension whose mean correlates most with the factor, written to
+/// `factors.json`. An entangled VAE spreads a factor over dimensions, so this is a floor on what it
+/// knows, but a VAE that collapsed to the mean image shows near zero for the object here whatever its
+/// loss says. `None` where the dataset has no eval set with factor values.
+fn eval_correlations(
+    vae: &vae::Vae,
+    data: &std::path::Path,
+    out: &std::path::Path,
+) -> anyhow::Result<Option<Vec<FactorCorrelation>>> {
+    let path = data.join("eval.npz");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let eval =
+        wsc_envs::dataset::load(&path).with_context(|| format!("reading {}", path.display()))?;
+    let Some(values) = eval.factors.as_deref() else {
+        return Ok(None);
+    };
+    let x = images_to_tensor(&eval.images, tch::Device::Cpu);
+    let means = vae::encode_means(vae, &x).flatten(0, -1);
+    let latents = Vec::<f32>::try_from(&means).context("reading the eval encodings")?;
+    let k = eval.factor_names.len();
+    let best =
+        wsc_models::metrics::most_correlated_dimensions(&latents, vae.latents as usize, values, k);
+    let factors: Vec<FactorCorrelation> = eval
+        .factor_names
+        .iter()
+        .zip(best)
+        .map(|(name, (dimension, pearson))| FactorCorrelation {
+            factor: name.clone(),
+            dimension,
+            pearson,
+        })
+        .collect();
+    let json = out.join("factors.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&factors)?)
+        .with_context(|| format!("writing {}", json.display()))?;
+    Ok(Some(factors))
+}
+
+/// The VAE a method trains by default on a dataset of `task`: WSC's observation encoder, or the
+/// baseline's own from its section of the run file (defaults per family when there is none).
+fn method_defaults(
+    method: wsc_config::method::Method,
+    config: Option<&std::path::Path>,
+    task: &str,
+) -> anyhow::Result<BaselineVae> {
+    use wsc_config::method::Method;
+    let run = wsc_config::RunConfig::load(config)?;
+    let family = match Task::by_name(task).map(|t| t.family) {
+        Ok(Family::Pickup) => SceneFamily::Pickup,
+        Ok(Family::Door) => SceneFamily::Door,
+        // A user's own images name no task; they get the Push settings.
+        Ok(Family::Push { .. }) | Err(_) => SceneFamily::Push,
+    };
+    Ok(match method {
+        Method::Wsc => BaselineVae {
+            latents: 256,
+            beta: if family == SceneFamily::Pickup {
+                30.0
+            } else {
+                20.0
+            },
+            likelihood: Likelihood::Bernoulli,
+        },
+        Method::Her => run.her.vae.resolve(family),
+        Method::Rig => run.rig.vae.resolve(family),
+        Method::SkewFit => run.skewfit.vae.resolve(family),
+    })
 }
 
 /// The task recorded in a dataset file, if any.

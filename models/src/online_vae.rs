@@ -1,0 +1,285 @@
+//! The observation VAE as phase 2 trains it on replay images (reference section 4.4, DESIGN section 8):
+//! it starts from the phase-1 VAE, takes one Adam step per batch handed to it, and its version grows by
+//! one with each round of training, so every consumer can say which VAE encoded what. What decides when
+//! a round runs and how many batches it has is the schedule (`wsc_config::vae`); where the images come
+//! from is the caller's.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use tch::{nn, Device, Kind, Tensor};
+use wsc_proto::messages::{Weights, IMAGE_BYTES};
+
+use crate::adam::Adam;
+use crate::rank_pairing::images_to_tensor;
+use crate::vae::{self, Likelihood, Vae, VaeError};
+use crate::weights::{self, WeightsError};
+
+/// One training batch's losses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VaeStep {
+    /// Reconstruction negative log-likelihood + beta * KL.
+    pub loss: f64,
+    pub reconstruction: f64,
+    pub kl: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum OnlineVaeError {
+    #[error(transparent)]
+    Vae(#[from] VaeError),
+    #[error("{0} bytes of images is not a whole number of 48 x 48 RGB images")]
+    Images(usize),
+    #[error("the VAE's loss became non-finite at batch {batch}: {loss}")]
+    NonFinite { batch: u64, loss: f64 },
+    #[error("{path}: {source}")]
+    Torch {
+        path: PathBuf,
+        source: tch::TchError,
+    },
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    #[error("reading a result back from torch: {0}")]
+    Readback(#[from] tch::TchError),
+}
+
+/// The VAE, its optimiser and its counters.
+pub struct OnlineVae {
+    vs: nn::VarStore,
+    vae: Vae,
+    adam: Adam,
+    beta: f64,
+    version: u64,
+    batches: u64,
+}
+
+impl OnlineVae {
+    /// Version 0 is the phase-1 VAE in `dir`, as `wsc vae` wrote it; training continues with a fresh
+    /// Adam at `lr` and KL weight `beta` (the reference's online trainer makes a new optimiser too).
+    pub fn from_pretrained(dir: &Path, lr: f64, beta: f64) -> Result<Self, OnlineVaeError> {
+        let (_, vs, vae) = vae::load(dir)?;
+        let adam = Adam::new(&vs, lr, 0.9, 0.999);
+        Ok(Self {
+            vs,
+            vae,
+            adam,
+            beta,
+            version: 0,
+            batches: 0,
+        })
+    }
+
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    /// Batches trained on since phase 1.
+    pub fn batches(&self) -> u64 {
+        self.batches
+    }
+
+    pub fn latents(&self) -> usize {
+        self.vae.latents as usize
+    }
+
+    pub fn likelihood(&self) -> Likelihood {
+        self.vae.likelihood
+    }
+
+    /// One Adam step on `images` (N x 48 x 48 x 3 RGB bytes). The version does not change until
+    /// [`OnlineVae::finish_round`].
+    pub fn train_batch(&mut self, images: &[u8]) -> Result<VaeStep, OnlineVaeError> {
+        let x = image_tensor(images)?;
+        let (loss, reconstruction, kl) = self.vae.loss(&x, self.beta);
+        let step = VaeStep {
+            loss: loss.double_value(&[]),
+            reconstruction: reconstruction.double_value(&[]),
+            kl: kl.double_value(&[]),
+        };
+        if !step.loss.is_finite() {
+            return Err(OnlineVaeError::NonFinite {
+                batch: self.batches,
+                loss: step.loss,
+            });
+        }
+        self.adam.backward_step(&loss);
+        self.batches += 1;
+        Ok(step)
+    }
+
+    /// Ends a round of training: the weights as they are now are the next version. Returns it.
+    pub fn finish_round(&mut self) -> u64 {
+        self.version += 1;
+        self.version
+    }
+
+    /// The current weights as a message for the actors (network [`Weights::VAE`]).
+    pub fn weights(&self) -> Result<Weights, OnlineVaeError> {
+        Ok(weights::to_wire(&self.vs, Weights::VAE, self.version)?)
+    }
+
+    /// Encoder means of `images`, `N x latents` row-major.
+    pub fn encode(&self, images: &[u8]) -> Result<Vec<f32>, OnlineVaeError> {
+        let x = image_tensor(images)?;
+        let means = vae::encode_means(&self.vae, &x);
+        Ok(Vec::<f32>::try_from(means.flatten(0, -1))?)
+    }
+
+    /// rlkit's estimate of log p(x) per image ([`Vae::log_density`]), for Skew-Fit's weights.
+    pub fn log_densities(&self, images: &[u8], samples: i64) -> Result<Vec<f64>, OnlineVaeError> {
+        let x = image_tensor(images)?;
+        let log_px = crate::compute::in_batches(&x, |chunk| self.vae.log_density(chunk, samples));
+        Ok(Vec::<f64>::try_from(log_px.to_kind(Kind::Double))?)
+    }
+
+    /// Writes the weights, the optimiser and the counters into `dir` (which must exist):
+    /// `vae.safetensors` and `vae.adam.safetensors`, the counters as tensors in the latter.
+    pub fn save(&self, dir: &Path) -> Result<(), OnlineVaeError> {
+        let path = dir.join(WEIGHTS_FILE);
+        Tensor::write_safetensors(&weights::sorted_variables(&self.vs), &path)
+            .map_err(torch_error(&path))?;
+        let mut state = self.adam.state();
+        state.push(("vae.version".into(), counter(self.version)));
+        state.push(("vae.batches".into(), counter(self.batches)));
+        let path = dir.join(ADAM_FILE);
+        Tensor::write_safetensors(&state, &path).map_err(torch_error(&path))
+    }
+
+    /// Restores what [`OnlineVae::save`] wrote into this VAE (same latent size and layers).
+    pub fn load(&mut self, dir: &Path) -> Result<(), OnlineVaeError> {
+        let read = |file: &str| {
+            let path = dir.join(file);
+            let named = Tensor::read_safetensors(&path).map_err(torch_error(&path))?;
+            Ok::<_, OnlineVaeError>((named.into_iter().collect::<HashMap<_, _>>(), path))
+        };
+        let (saved, path) = read(WEIGHTS_FILE)?;
+        weights::copy_into(&self.vs, &saved, &path).map_err(torch_error(&path))?;
+        let (state, path) = read(ADAM_FILE)?;
+        self.adam
+            .restore(&state, &path.display().to_string())
+            .map_err(torch_error(&path))?;
+        let count = |name: &str| {
+            state
+                .get(name)
+                .map(|t| t.int64_value(&[0]).max(0) as u64)
+                .ok_or_else(|| OnlineVaeError::Torch {
+                    path: path.clone(),
+                    source: tch::TchError::TensorNameNotFound(
+                        name.to_string(),
+                        path.display().to_string(),
+                    ),
+                })
+        };
+        self.version = count("vae.version")?;
+        self.batches = count("vae.batches")?;
+        Ok(())
+    }
+}
+
+/// The files [`OnlineVae::save`] writes.
+pub const WEIGHTS_FILE: &str = "vae.safetensors";
+pub const ADAM_FILE: &str = "vae.adam.safetensors";
+
+fn counter(value: u64) -> Tensor {
+    Tensor::from_slice(&[i64::try_from(value).unwrap_or(i64::MAX)])
+}
+
+fn image_tensor(images: &[u8]) -> Result<Tensor, OnlineVaeError> {
+    if images.is_empty() || !images.len().is_multiple_of(IMAGE_BYTES) {
+        return Err(OnlineVaeError::Images(images.len()));
+    }
+    Ok(images_to_tensor(images, Device::Cpu))
+}
+
+fn torch_error(path: &Path) -> impl FnOnce(tch::TchError) -> OnlineVaeError {
+    let path = path.to_path_buf();
+    move |source| OnlineVaeError::Torch { path, source }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vae::VaeConfig;
+
+    /// Images that differ by where a bright square is, `count` of them.
+    fn squares(count: usize) -> Vec<u8> {
+        let mut images = Vec::with_capacity(count * IMAGE_BYTES);
+        for i in 0..count {
+            for p in 0..48 * 48 {
+                let (r, c) = (p / 48, p % 48);
+                let on = r / 12 == i % 4 && c / 12 == (i / 4) % 4;
+                images.extend(if on { [230u8, 230, 230] } else { [20, 20, 20] });
+            }
+        }
+        images
+    }
+
+    fn pretrained(dir: &Path, likelihood: Likelihood) {
+        let config = VaeConfig {
+            latents: 4,
+            likelihood,
+            beta: 1.0,
+            batch: 16,
+            epochs: 1,
+            batches_per_epoch: 2,
+            ..Default::default()
+        };
+        vae::train(&config, &squares(16), Device::Cpu, dir, |_| {}).unwrap();
+    }
+
+    #[test]
+    fn training_rounds_version_the_weights_and_a_checkpoint_restores_them() {
+        let dir = tempfile::tempdir().unwrap();
+        pretrained(dir.path(), Likelihood::Gaussian);
+        tch::manual_seed(0);
+        let mut online = OnlineVae::from_pretrained(dir.path(), 1e-3, 20.0).unwrap();
+        assert_eq!((online.version(), online.batches()), (0, 0));
+        assert_eq!(online.likelihood(), Likelihood::Gaussian);
+        let before = online.encode(&squares(4)).unwrap();
+        let images = squares(16);
+        let first = online.train_batch(&images).unwrap();
+        for _ in 0..20 {
+            online.train_batch(&images).unwrap();
+        }
+        let last = online.train_batch(&images).unwrap();
+        assert!(last.loss < first.loss, "{first:?} -> {last:?}");
+        assert_eq!(online.version(), 0, "training alone makes no version");
+        assert_eq!(online.finish_round(), 1);
+        let weights = online.weights().unwrap();
+        assert_eq!((weights.network.as_str(), weights.version), ("vae", 1));
+        let after = online.encode(&squares(4)).unwrap();
+        assert_eq!(after.len(), 4 * 4);
+        assert_ne!(before, after, "training moved the encoder");
+
+        let saved = tempfile::tempdir().unwrap();
+        online.save(saved.path()).unwrap();
+        let mut restored = OnlineVae::from_pretrained(dir.path(), 1e-3, 20.0).unwrap();
+        restored.load(saved.path()).unwrap();
+        assert_eq!((restored.version(), restored.batches()), (1, 22));
+        assert_eq!(restored.encode(&squares(4)).unwrap(), after);
+        assert_eq!(restored.weights().unwrap(), weights);
+        // The optimiser's moments and step count came back too, so training goes on as it would have.
+        // (Compared directly: the next steps' noise comes from torch's generator, which the other
+        // tests of this process share.)
+        let (a, b) = (online.adam.state(), restored.adam.state());
+        assert_eq!(a.len(), b.len());
+        for ((name, x), (other, y)) in a.iter().zip(&b) {
+            assert_eq!(name, other);
+            assert!(x.equal(y), "{name} differs after the restore");
+        }
+    }
+
+    #[test]
+    fn bad_image_buffers_and_missing_files_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        pretrained(dir.path(), Likelihood::Bernoulli);
+        let mut online = OnlineVae::from_pretrained(dir.path(), 1e-3, 1.0).unwrap();
+        let err = online.train_batch(&[0u8; 100]).unwrap_err().to_string();
+        assert!(err.contains("100 bytes"), "{err}");
+        assert!(online.encode(&[]).is_err());
+        let empty = tempfile::tempdir().unwrap();
+        let err = online.load(empty.path()).unwrap_err().to_string();
+        assert!(err.contains(WEIGHTS_FILE), "{err}");
+        assert_eq!(online.log_densities(&squares(3), 2).unwrap().len(), 3);
+    }
+}
