@@ -59,8 +59,10 @@ enum GoalEncoder {
 pub struct Agent {
     method: Method,
     goals: GoalEncoder,
-    _vae_vs: nn::VarStore,
+    vae_vs: nn::VarStore,
     vae: Vae,
+    /// The version of the VAE weights in `vae`: 0 is the phase-1 VAE.
+    vae_version: u64,
     latent_dim: usize,
     policy_vs: nn::VarStore,
     policy: Policy,
@@ -143,8 +145,9 @@ impl Agent {
         Ok(Self {
             method,
             goals,
-            _vae_vs: vae_vs,
+            vae_vs,
             vae,
+            vae_version: 0,
             latent_dim,
             policy_vs,
             policy,
@@ -224,6 +227,25 @@ impl Agent {
         }
         weights::load_wire(&self.policy_vs, w)?;
         self.policy_version = Some(w.version);
+        Ok(())
+    }
+
+    pub fn vae_version(&self) -> u64 {
+        self.vae_version
+    }
+
+    /// Installs the observation VAE's weights as the replay server trains them online (all tensors
+    /// or none).
+    pub fn load_vae(&mut self, w: &Weights) -> Result<(), AgentError> {
+        if w.network != Weights::VAE {
+            return Err(AgentError::Mismatch(format!(
+                "weights for network {:?}, expected {:?}",
+                w.network,
+                Weights::VAE
+            )));
+        }
+        weights::load_wire(&self.vae_vs, w)?;
+        self.vae_version = w.version;
         Ok(())
     }
 

@@ -30,6 +30,9 @@ pub struct ActorOptions {
     /// Stop after this many exploration episodes; `None` runs until shutdown.
     pub max_episodes: Option<u64>,
     pub method: Method,
+    /// The run trains the VAE online (`[vae] online`): the actor then encodes with the newest version
+    /// the replay server broadcasts, and waits for it before its first episode.
+    pub online_vae: bool,
     pub actor: ActorConfig,
     pub sac: SacConfig,
     pub network: NetworkArgs,

@@ -186,6 +186,8 @@ struct Totals {
     /// When a refusal of weights was last logged (a mismatched actor is refused every broadcast).
     refusal_logged: Option<Instant>,
     weights_updates: u64,
+    /// VAE versions installed from the replay server.
+    vae_updates: u64,
 }
 
 /// How often a run of refused weights repeats its warning.
@@ -226,6 +228,32 @@ fn install(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, BadAnswer>
     }
 }
 
+/// Installs a VAE version from the replay server (the only one allowed to publish it, and the
+/// authority on which version is served: after its restart that can be an older one). Returns
+/// whether the agent now holds a VAE version the server sent.
+fn install_vae(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, BadAnswer>) -> bool {
+    match w {
+        Ok(w) if w.version == agent.vae_version() && totals.vae_updates > 0 => true,
+        Ok(w) => match agent.load_vae(&w) {
+            Ok(()) => {
+                totals.vae_updates += 1;
+                tracing::info!(version = w.version, "observation VAE installed");
+                true
+            }
+            Err(e) => {
+                totals.bad_weights += 1;
+                tracing::warn!("dropped VAE weights: {e}");
+                totals.vae_updates > 0
+            }
+        },
+        Err(e) => {
+            totals.bad_weights += 1;
+            tracing::warn!("dropped a bad VAE weights message: {e}");
+            totals.vae_updates > 0
+        }
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn serve_on(
     session: &Session,
@@ -258,6 +286,24 @@ fn serve_on(
             .with(RingChannel::new(1))
             .wait(),
     )?;
+    // The online VAE's versions, latest-wins like the policy's; none when the run keeps its VAE.
+    let vae_weights = if options.online_vae {
+        Some(declared(
+            "the VAE weights subscriber",
+            &topics.vae(),
+            session
+                .declare_subscriber(topics.vae())
+                .with(RingChannel::new(1))
+                .wait(),
+        )?)
+    } else {
+        None
+    };
+    let mut vae_ready = !options.online_vae;
+    let mut vae_wait = WaitLog::new(
+        format!("VAE weights on {}", topics.vae()),
+        config.wait_log_every_s,
+    );
     let mut stats = StatsPublisher::declare(
         session,
         topics,
@@ -282,6 +328,24 @@ fn serve_on(
         while let Ok(Some(sample)) = weights.try_recv() {
             let w = Weights::decode(&sample.payload().to_bytes()).map_err(BadAnswer::from);
             install(agent, &mut totals, w);
+        }
+        if let Some(vae_weights) = &vae_weights {
+            while let Ok(Some(sample)) = vae_weights.try_recv() {
+                let w = Weights::decode(&sample.payload().to_bytes()).map_err(BadAnswer::from);
+                vae_ready |= install_vae(agent, &mut totals, w);
+            }
+            if !vae_ready {
+                match ask::<Weights>(session, &topics.vae(), None, timeout) {
+                    Answer::Reply(w) => vae_ready = install_vae(agent, &mut totals, Ok(w)),
+                    Answer::Bad(e) => vae_ready = install_vae(agent, &mut totals, Err(e)),
+                    Answer::NoAnswer => vae_wait.tick("the replay server has not answered yet"),
+                }
+                if !vae_ready {
+                    shutdown.sleep(Duration::from_millis(200));
+                    continue;
+                }
+                vae_wait.reset();
+            }
         }
         if agent.policy_version().is_none() {
             match ask::<Weights>(session, &topics.weights(), None, timeout) {
@@ -396,6 +460,7 @@ fn to_message(
         goal_dim: agent.goal_dim() as u32,
         factor_dim: task.factors().len() as u32,
         latent_dim: agent.latent_dim() as u32,
+        vae_version: agent.vae_version(),
         frames: r.frames,
         actions: r.actions,
         goal: r.goal.latent,
@@ -420,5 +485,6 @@ fn actor_stats(t: &Totals, agent: &Agent, epoch: u32, started: Instant) -> RoleS
         last_eval_final_distance: t.last_eval_final_distance.map(f64::from),
         latent_distance_final: (!recent.is_empty())
             .then(|| f64::from(recent.iter().sum::<f32>()) / recent.len() as f64),
+        vae_version: agent.vae_version(),
     })
 }

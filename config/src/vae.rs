@@ -8,9 +8,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OnlineVaeConfig {
-    /// Train the VAE on replay images in phase 2, as the reference does for every method. This build
-    /// does not train it online yet and refuses `true`; `false` keeps the phase-1 VAE for the whole
-    /// run.
+    /// Train the VAE on replay images in phase 2, as the reference does for every method (the
+    /// replay server trains it beside the images and re-encodes what it stores with each version);
+    /// `false` keeps the phase-1 VAE for the whole run.
     pub online: bool,
     /// Batches per epoch: `auto` is the reference's for the task family (Push `custom_schedule_2`,
     /// Pickup and Door `custom_schedule`).
@@ -23,17 +23,22 @@ pub struct OnlineVaeConfig {
     pub lr: f64,
     /// KL weight; unset keeps the phase-1 VAE's (the examples: 20 Push and Door, 30 Pickup).
     pub beta: Option<f64>,
+    /// Actors wait for admission while the VAE is more than this many batches behind its schedule,
+    /// as the samples-per-insert limiter holds SAC's ratio: the reference trains the VAE between
+    /// epochs, so the environment never runs ahead of it. 1000 lets actors run one early epoch ahead.
+    pub max_behind_batches: u64,
 }
 
 impl Default for OnlineVaeConfig {
     fn default() -> Self {
         Self {
-            online: false,
+            online: true,
             schedule: ScheduleChoice::Auto,
             epoch_env_steps: 500,
             batch_size: 128,
             lr: 1e-3,
             beta: None,
+            max_behind_batches: 1000,
         }
     }
 }
@@ -110,8 +115,6 @@ pub fn epochs_completed(env_steps: u64, warmup_env_steps: u64, epoch_env_steps: 
 /// A `[vae]` setting that cannot work.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum InvalidVae {
-    #[error("vae.online = true: this build does not train the observation VAE during phase 2 yet; set it to false (the phase-1 VAE is then used throughout)")]
-    OnlineNotBuilt,
     #[error("vae.{key} must be at least 1")]
     Zero { key: &'static str },
     #[error("vae.{key} is {value}; it must be finite and {bound}")]
@@ -124,9 +127,6 @@ pub enum InvalidVae {
 
 impl OnlineVaeConfig {
     pub fn validate(&self) -> Result<(), InvalidVae> {
-        if self.online {
-            return Err(InvalidVae::OnlineNotBuilt);
-        }
         for (key, value) in [
             ("epoch_env_steps", self.epoch_env_steps),
             ("batch_size", u64::from(self.batch_size)),

@@ -175,6 +175,8 @@ fn serve_on(
     let mut checkpoints = PeriodicCheckpoint::new(config.checkpoint_every_s);
     let mut rate_mark = (Instant::now(), sac.updates());
     let mut last_stats: Option<wsc_models::sac::UpdateStats> = None;
+    // The latest batch's VAE version and how many versions behind the newest trained it was.
+    let mut batch_vae: Option<(u64, u64)> = None;
     let mut idle = WaitLog::new("the first batch", config.wait_log_every_s);
     let log_every = config.log_every_s;
     let mut stop_reason = "shutdown requested";
@@ -196,6 +198,10 @@ fn serve_on(
             Ok(Fetched::Batch(batch)) => {
                 idle.reset();
                 progress.env_steps = progress.env_steps.max(batch.inserted_transitions);
+                batch_vae = Some((
+                    batch.vae_version,
+                    batch.vae_newest.saturating_sub(batch.vae_version),
+                ));
                 let tensors = crate::batch::to_tensors(&batch);
                 match sac.update(&tensors) {
                     Ok(s) => {
@@ -241,6 +247,7 @@ fn serve_on(
                 q1_loss = line.q1_loss.map(|v| format!("{v:.4}")),
                 alpha = line.alpha.map(|v| format!("{v:.4}")),
                 eval_final_distance = line.eval_final_distance.map(|v| format!("{v:.4}")),
+                batch_vae_version = batch_vae.map(|v| v.0),
                 "progress"
             );
             last_line = (Instant::now(), sac.updates());
@@ -258,6 +265,7 @@ fn serve_on(
                 last_stats,
                 bad,
                 Some(rate),
+                batch_vae,
             ));
             rate_mark = (Instant::now(), sac.updates());
         }
@@ -277,7 +285,9 @@ fn serve_on(
     progress::append(&metrics_path, &line)?;
     tensorboard.write(&line);
     save(options, sac, state, &progress)?;
-    stats.publish(learner_stats(sac, state, &progress, last_stats, bad, None));
+    stats.publish(learner_stats(
+        sac, state, &progress, last_stats, bad, None, batch_vae,
+    ));
     Ok(())
 }
 
@@ -336,6 +346,7 @@ fn learner_stats(
     last: Option<wsc_models::sac::UpdateStats>,
     bad_messages: u64,
     updates_per_s: Option<f64>,
+    batch_vae: Option<(u64, u64)>,
 ) -> RoleStats {
     RoleStats::Learner(LearnerStats {
         updates: sac.updates(),
@@ -350,5 +361,7 @@ fn learner_stats(
             mean_q: s.mean_q,
         }),
         bad_messages,
+        batch_vae_version: batch_vae.map(|v| v.0),
+        batch_vae_age: batch_vae.map(|v| v.1),
     })
 }

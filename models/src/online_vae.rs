@@ -12,7 +12,7 @@ use wsc_proto::messages::{Weights, IMAGE_BYTES};
 
 use crate::adam::Adam;
 use crate::rank_pairing::images_to_tensor;
-use crate::vae::{self, Likelihood, Vae, VaeError};
+use crate::vae::{self, Likelihood, Vae, VaeError, VaeInfo};
 use crate::weights::{self, WeightsError};
 
 /// One training batch's losses.
@@ -45,6 +45,7 @@ pub enum OnlineVaeError {
 
 /// The VAE, its optimiser and its counters.
 pub struct OnlineVae {
+    info: VaeInfo,
     vs: nn::VarStore,
     vae: Vae,
     adam: Adam,
@@ -57,9 +58,10 @@ impl OnlineVae {
     /// Version 0 is the phase-1 VAE in `dir`, as `wsc vae` wrote it; training continues with a fresh
     /// Adam at `lr` and KL weight `beta` (the reference's online trainer makes a new optimiser too).
     pub fn from_pretrained(dir: &Path, lr: f64, beta: f64) -> Result<Self, OnlineVaeError> {
-        let (_, vs, vae) = vae::load(dir)?;
+        let (info, vs, vae) = vae::load(dir)?;
         let adam = Adam::new(&vs, lr, 0.9, 0.999);
         Ok(Self {
+            info,
             vs,
             vae,
             adam,
@@ -120,9 +122,21 @@ impl OnlineVae {
 
     /// Encoder means of `images`, `N x latents` row-major.
     pub fn encode(&self, images: &[u8]) -> Result<Vec<f32>, OnlineVaeError> {
-        let x = image_tensor(images)?;
-        let means = vae::encode_means(&self.vae, &x);
-        Ok(Vec::<f32>::try_from(means.flatten(0, -1))?)
+        encode_with(&self.vae, images)
+    }
+
+    /// A copy of the weights as they are now, under the current version, that further training
+    /// leaves alone: what encodes the served latents while this VAE trains on.
+    pub fn frozen(&self) -> Result<FrozenVae, OnlineVaeError> {
+        let mut vs = nn::VarStore::new(Device::Cpu);
+        let vae = Vae::with_likelihood(vs.root(), self.vae.latents, self.vae.likelihood);
+        vs.copy(&self.vs)?;
+        Ok(FrozenVae {
+            info: self.info.clone(),
+            vs,
+            vae,
+            version: self.version,
+        })
     }
 
     /// rlkit's estimate of log p(x) per image ([`Vae::log_density`]), for Skew-Fit's weights.
@@ -174,6 +188,65 @@ impl OnlineVae {
         self.batches = count("vae.batches")?;
         Ok(())
     }
+}
+
+/// One version of the VAE, for encoding only.
+pub struct FrozenVae {
+    info: VaeInfo,
+    vs: nn::VarStore,
+    vae: Vae,
+    version: u64,
+}
+
+impl FrozenVae {
+    /// A VAE folder written by [`FrozenVae::export`] (or by `wsc vae`), as version `version`.
+    pub fn load(dir: &Path, version: u64) -> Result<Self, OnlineVaeError> {
+        let (info, vs, vae) = vae::load(dir)?;
+        Ok(Self {
+            info,
+            vs,
+            vae,
+            version,
+        })
+    }
+
+    pub fn latents(&self) -> usize {
+        self.info.latents
+    }
+
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    /// Encoder means of `images`, `N x latents` row-major.
+    pub fn encode(&self, images: &[u8]) -> Result<Vec<f32>, OnlineVaeError> {
+        encode_with(&self.vae, images)
+    }
+
+    /// These weights as a message for the actors (network [`Weights::VAE`]).
+    pub fn weights(&self) -> Result<Weights, OnlineVaeError> {
+        Ok(weights::to_wire(&self.vs, Weights::VAE, self.version)?)
+    }
+
+    /// Writes a VAE folder as `wsc vae` does (`model.json`, `vae.safetensors`) into `dir`, which
+    /// must exist, so `wsc eval` and the actors load this version like any trained VAE.
+    pub fn export(&self, dir: &Path) -> Result<(), OnlineVaeError> {
+        let path = dir.join(WEIGHTS_FILE);
+        Tensor::write_safetensors(&weights::sorted_variables(&self.vs), &path)
+            .map_err(torch_error(&path))?;
+        let path = dir.join("model.json");
+        let text = serde_json::to_string_pretty(&self.info).unwrap_or_default();
+        std::fs::write(&path, text).map_err(|e| OnlineVaeError::Torch {
+            path: path.clone(),
+            source: tch::TchError::Io(e),
+        })
+    }
+}
+
+fn encode_with(vae: &Vae, images: &[u8]) -> Result<Vec<f32>, OnlineVaeError> {
+    let x = image_tensor(images)?;
+    let means = tch::no_grad(|| vae::encode_means(vae, &x));
+    Ok(Vec::<f32>::try_from(means.flatten(0, -1))?)
 }
 
 /// The files [`OnlineVae::save`] writes.

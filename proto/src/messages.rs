@@ -46,6 +46,9 @@ pub struct Episode {
     pub factor_dim: u32,
     /// Size of the observation encoder's latent (the VAE mean the policy saw).
     pub latent_dim: u32,
+    /// Version of the observation VAE that encoded `observation_latents` (and, for the VAE-space
+    /// methods, `achieved` and an image goal): 0 is the phase-1 VAE.
+    pub vae_version: u64,
     /// `(steps + 1) x 48 x 48 x 3` RGB bytes. (`serde_bytes` writes them in one copy; the bytes on
     /// the wire are the same as a plain `Vec<u8>`'s under bincode.)
     #[serde(with = "serde_bytes")]
@@ -234,6 +237,11 @@ pub struct TransitionBatch {
     pub oldest_policy_version: u64,
     /// Transitions the replay server has accepted in total: the run's env-step count.
     pub inserted_transitions: u64,
+    /// The VAE version that encoded every latent of this batch (one version per batch).
+    pub vae_version: u64,
+    /// The newest VAE version trained so far: `vae_newest - vae_version` is how many versions old
+    /// the batch's latents are.
+    pub vae_newest: u64,
 }
 
 /// The replay server's answer to a [`SampleRequest`].

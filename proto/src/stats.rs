@@ -13,7 +13,7 @@ use crate::topics::Role;
 use crate::DecodeError;
 
 /// The version of the stats records' schema.
-pub const STATS_SCHEMA_VERSION: u16 = 2;
+pub const STATS_SCHEMA_VERSION: u16 = 3;
 
 /// One stats sample from one process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -64,6 +64,8 @@ pub struct ActorStats {
     pub last_eval_final_distance: Option<f64>,
     /// Mean over recent exploration episodes of the final distance in the goal space.
     pub latent_distance_final: Option<f64>,
+    /// The observation VAE version encoding its frames (0: the phase-1 VAE).
+    pub vae_version: u64,
 }
 
 /// Cumulative evaluation results of one actor epoch: the learner differences successive totals, so a lost
@@ -107,6 +109,43 @@ pub struct ReplayStats {
     pub policy_lag: Option<PolicyLag>,
     /// Where relabelled goals came from, as fractions of all goals sampled so far.
     pub goal_sources: Option<GoalSourceFractions>,
+    /// The observation VAE trained online; `None` when the run keeps its phase-1 VAE. (Boxed: the
+    /// record stays small beside the other roles'.)
+    pub vae: Option<Box<OnlineVaeStats>>,
+}
+
+/// The online VAE's training and the re-encoding of the stored latents.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OnlineVaeStats {
+    /// The version every sampled batch is encoded with now.
+    pub served_version: u64,
+    /// The newest version trained; above `served_version` while the store is re-encoded with it.
+    pub newest_version: u64,
+    /// Batches trained since phase 1, and what the schedule owes by now.
+    pub trained_batches: u64,
+    pub owed_batches: u64,
+    /// The last round's mean losses; `None` before the first round.
+    pub last_round: Option<VaeRound>,
+    /// Stored transitions whose latents at the served version are not computed yet (not sampled).
+    pub unencoded_transitions: u64,
+    /// Stored transitions still to be encoded with the newest version before it is served.
+    pub reencode_remaining: u64,
+    /// Frames the replay's VAE thread has encoded in all, and its rate over the last re-encoding.
+    pub encoded_frames: u64,
+    pub encode_frames_per_s: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct VaeRound {
+    pub batches: u64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub loss: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub reconstruction: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub kl: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub seconds: f64,
 }
 
 /// Learner version minus each actor's latest episode's policy version.
@@ -141,6 +180,10 @@ pub struct LearnerStats {
     /// The latest update's losses; `None` before the first update.
     pub losses: Option<Losses>,
     pub bad_messages: u64,
+    /// The VAE version of the latest batch's latents, and how many versions behind the newest
+    /// trained one it was.
+    pub batch_vae_version: Option<u64>,
+    pub batch_vae_age: Option<u64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -128,6 +128,12 @@ impl Topics {
         format!("{}/weights", self.prefix)
     }
 
+    /// `wsc/<run>/vae`: the observation VAE's weights as the replay server trains them online
+    /// (published on each new version, and answered to actors that ask).
+    pub fn vae(&self) -> String {
+        format!("{}/vae", self.prefix)
+    }
+
     /// `wsc/<run>/stats/<role>/<id>`.
     pub fn stats(&self, role: Role, id: &str) -> Result<String, KeyError> {
         check_segment("process id", id)?;

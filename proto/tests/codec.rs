@@ -45,6 +45,8 @@ fn every_message_type_round_trips() {
         rewards: vec![-0.3, -0.4],
         oldest_policy_version: 1,
         inserted_transitions: 100,
+        vae_version: 3,
+        vae_newest: 4,
     });
     assert_eq!(SampleReply::decode(&batch.encode()).unwrap(), batch);
     let wait = SampleReply::NotReady {
@@ -304,6 +306,8 @@ fn huge_finite_values_and_non_finite_batch_actions_are_invalid() {
             rewards,
             oldest_policy_version: 1,
             inserted_transitions: 100,
+            vae_version: 3,
+            vae_newest: 4,
         })
     };
     let ok = batch(vec![0.5, -0.5], vec![-0.3, -0.4]);

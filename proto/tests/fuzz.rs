@@ -37,6 +37,8 @@ fn seeds() -> Vec<Vec<u8>> {
             rewards: vec![-0.3, -0.4],
             oldest_policy_version: 1,
             inserted_transitions: 100,
+            vae_version: 3,
+            vae_newest: 4,
         })
         .encode(),
         SampleReply::Refused {

@@ -87,6 +87,13 @@ impl Header {
     /// What differs between this checkpoint and a server about to restore it.
     pub fn differences(&self, task: &str, method: Method, config: &ReplayConfig) -> Vec<String> {
         let mut out = Vec::new();
+        if self.protocol_version != wsc_proto::PROTOCOL_VERSION {
+            out.push(format!(
+                "protocol version {} vs this build's {} (its episodes cannot be read)",
+                self.protocol_version,
+                wsc_proto::PROTOCOL_VERSION
+            ));
+        }
         if self.task != task {
             out.push(format!("task {} vs {task}", self.task));
         }

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use wsc_config::replay::ReplayConfig;
+use wsc_config::vae::OnlineVaeConfig;
 use wsc_node::method::Method;
 use wsc_node::network::NetworkArgs;
 
@@ -23,5 +24,16 @@ pub struct ReplayOptions {
     /// refused. `None`: not checked.
     pub latent_dim: Option<u32>,
     pub replay: ReplayConfig,
+    /// The observation VAE to train online, when the run does (`[vae] online`).
+    pub online_vae: Option<OnlineVaeOptions>,
     pub network: NetworkArgs,
+}
+
+/// The online VAE's starting point and settings.
+#[derive(Debug, Clone)]
+pub struct OnlineVaeOptions {
+    /// The phase-1 VAE (`wsc vae` output): version 0. Required; `None` is refused at start with what
+    /// to do.
+    pub pretrained: Option<PathBuf>,
+    pub config: OnlineVaeConfig,
 }

@@ -15,6 +15,7 @@ pub mod config;
 pub mod limiter;
 #[cfg(test)]
 mod numpy_check;
+pub mod online;
 pub mod relabel;
 pub mod replay;
 pub mod service;

@@ -9,7 +9,7 @@ use clap::Parser;
 use wsc_config::RunConfig;
 use wsc_node::network::NetworkArgs;
 use wsc_node::shutdown::Shutdown;
-use wsc_replay::config::ReplayOptions;
+use wsc_replay::config::{OnlineVaeOptions, ReplayOptions};
 use wsc_replay::service::serve;
 
 /// The replay server of a wsc run.
@@ -36,6 +36,10 @@ struct Args {
     /// refused. Without it, that size is not checked.
     #[arg(long, value_name = "N")]
     latent_dim: Option<u32>,
+    /// The phase-1 observation VAE (`wsc vae` output), which this server trains on replay images when
+    /// the run file's `[vae] online` is true (the default).
+    #[arg(long, value_name = "DIR")]
+    vae: Option<PathBuf>,
     /// Print the effective run configuration (every section, defaults filled in) as TOML and exit.
     #[arg(long)]
     print_config: bool,
@@ -54,6 +58,10 @@ fn run(args: Args) -> anyhow::Result<()> {
         print!("{}", run.to_toml());
         return Ok(());
     }
+    let online_vae = run.vae.online.then(|| OnlineVaeOptions {
+        pretrained: args.vae,
+        config: run.vae.clone(),
+    });
     let options = ReplayOptions {
         run: args.run,
         task: args.task,
@@ -62,6 +70,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         method: run.method,
         latent_dim: args.latent_dim,
         replay: run.replay,
+        online_vae,
         network: args.network,
     };
     let shutdown = Shutdown::install().context("installing signal handlers")?;

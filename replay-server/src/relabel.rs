@@ -18,7 +18,7 @@ use wsc_node::method::{self, Method};
 use wsc_proto::messages::{TransitionBatch, IMAGE_BYTES};
 use wsc_tasks::Task;
 
-use crate::store::EpisodeStore;
+use crate::store::{EpisodeStore, Located};
 
 /// Where a relabelled goal came from (counted in stats and checked by tests).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -137,10 +137,19 @@ impl Relabeller {
             rewards: Vec::with_capacity(n),
             oldest_policy_version: u64::MAX,
             inserted_transitions: 0,
+            vae_version: store.served_version(),
+            vae_newest: store.next_version().unwrap_or(store.served_version()),
         };
         let total = store.transitions();
+        // The VAE-space methods' achieved goals are the observation latents, at the served version.
+        let vae_goals = self.method.goals_in_vae_space();
         for _ in 0..n {
-            let (e, t) = store.locate(rng.gen_range(0..total));
+            let Located {
+                episode: e,
+                latents,
+                step: t,
+            } = ready(store, total, rng);
+            let achieved = if vae_goals { latents } else { &e.achieved[..] };
             let steps = e.steps as usize;
             let source = self.source(rng);
             counts[source as usize] += 1;
@@ -152,10 +161,10 @@ impl Relabeller {
                 }
                 GoalSource::Future => {
                     let k = rng.gen_range(t + 1..=steps);
-                    out.goals.extend_from_slice(&e.achieved[k * g..(k + 1) * g]);
+                    out.goals.extend_from_slice(&achieved[k * g..(k + 1) * g]);
                 }
             }
-            let achieved_next = &e.achieved[(t + 1) * g..(t + 2) * g];
+            let achieved_next = &achieved[(t + 1) * g..(t + 2) * g];
             let distance = out.goals[goal_start..]
                 .iter()
                 .zip(achieved_next)
@@ -166,9 +175,9 @@ impl Relabeller {
             out.actions
                 .extend_from_slice(&e.actions[t * a..(t + 1) * a]);
             out.observation_latents
-                .extend_from_slice(&e.observation_latents[t * l..(t + 1) * l]);
+                .extend_from_slice(&latents[t * l..(t + 1) * l]);
             out.next_observation_latents
-                .extend_from_slice(&e.observation_latents[(t + 1) * l..(t + 2) * l]);
+                .extend_from_slice(&latents[(t + 1) * l..(t + 2) * l]);
             if with_images {
                 out.observations
                     .extend_from_slice(&e.frames[t * IMAGE_BYTES..(t + 1) * IMAGE_BYTES]);
@@ -180,6 +189,22 @@ impl Relabeller {
         out
     }
 }
+
+/// A uniformly drawn transition whose episode has its served latents. The caller has checked that at
+/// most half the stored transitions lack them ([`crate::replay::Replay::sample`]), so a draw rarely
+/// needs a second try; after [`MAX_DRAWS`] misses the oldest ready transition stands in.
+fn ready<'a>(store: &'a EpisodeStore, total: u64, rng: &mut impl Rng) -> Located<'a> {
+    for _ in 0..MAX_DRAWS {
+        if let Some(at) = store.locate(rng.gen_range(0..total)) {
+            return at;
+        }
+    }
+    (0..total)
+        .find_map(|k| store.locate(k))
+        .expect("sampling needs a transition whose latents are encoded")
+}
+
+const MAX_DRAWS: usize = 64;
 
 #[cfg(test)]
 mod tests {

@@ -9,7 +9,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use wsc_node::method::Method;
 use wsc_proto::messages::{Admission, Episode, SampleReply, SampleRequest};
-use wsc_proto::stats::{GoalSourceFractions, PolicyLag, ReplayStats};
+use wsc_proto::stats::{GoalSourceFractions, OnlineVaeStats, PolicyLag, ReplayStats};
 use wsc_proto::PROTOCOL_VERSION;
 use wsc_tasks::Task;
 
@@ -50,6 +50,12 @@ pub struct Replay {
     clock: u64,
     /// The observation VAE's latent size, when the run names it: episodes of another are refused.
     latent_dim: Option<u32>,
+    /// Whether the VAE trains online (then episodes of any VAE version are taken and re-encoded;
+    /// otherwise only the phase-1 VAE's, version 0), and the online VAE thread's latest numbers.
+    online_vae: bool,
+    vae_stats: Option<OnlineVaeStats>,
+    /// Inserts wait while the online VAE owes more batches than this.
+    max_vae_behind: u64,
 }
 
 /// Actors tracked at once; beyond it, the one seen least recently is forgotten (an id that floods
@@ -82,8 +88,32 @@ impl Replay {
             actors: HashMap::new(),
             clock: 0,
             latent_dim: None,
+            online_vae: false,
+            vae_stats: None,
+            max_vae_behind: u64::MAX,
             config,
         })
+    }
+
+    /// The VAE trains online and version `served` is the one batches are encoded with: call before
+    /// [`Replay::restore`], so restored episodes of other versions are re-encoded. Inserts wait while
+    /// the VAE owes more than `max_behind` batches.
+    pub fn train_vae_online(&mut self, served: u64, max_behind: u64) {
+        self.online_vae = true;
+        self.max_vae_behind = max_behind;
+        self.store = EpisodeStore::at_version(self.config.capacity, served);
+    }
+
+    pub(crate) fn store(&self) -> &EpisodeStore {
+        &self.store
+    }
+
+    pub(crate) fn store_mut(&mut self) -> &mut EpisodeStore {
+        &mut self.store
+    }
+
+    pub(crate) fn set_vae_stats(&mut self, stats: OnlineVaeStats) {
+        self.vae_stats = Some(stats);
     }
 
     pub fn counters(&self) -> Counters {
@@ -127,6 +157,14 @@ impl Replay {
         if let Some(reason) = self.against_the_task(&e) {
             self.counters.bad_messages += 1;
             return Insert::Refused(format!("episode from {}: {reason}", e.actor.id));
+        }
+        if !self.online_vae && e.vae_version != 0 {
+            self.counters.bad_messages += 1;
+            return Insert::Refused(format!(
+                "episode from {} was encoded by VAE version {}; this run keeps its phase-1 VAE \
+                 (version 0, [vae] online = false)",
+                e.actor.id, e.vae_version
+            ));
         }
         let lag = self.learner_version.saturating_sub(e.policy_version);
         if lag > self.config.max_policy_lag {
@@ -237,6 +275,18 @@ impl Replay {
     }
 
     pub fn admission(&self) -> Admission {
+        if let Some(v) = self
+            .vae_stats
+            .filter(|v| v.owed_batches > self.max_vae_behind)
+        {
+            return Admission {
+                admitted: false,
+                reason: format!(
+                    "the online VAE is {} batches behind its schedule (at most {} are let through)",
+                    v.owed_batches, self.max_vae_behind
+                ),
+            };
+        }
         match self.limiter.may_insert(self.task.horizon() as u64) {
             Ok(()) => Admission {
                 admitted: true,
@@ -266,6 +316,16 @@ impl Replay {
             };
         }
         let stored = self.store.transitions();
+        let unencoded = self.store.unencoded_transitions();
+        if stored > 0 && unencoded * 2 > stored {
+            return SampleReply::NotReady {
+                reason: format!(
+                    "{unencoded} of {stored} stored transitions wait to be encoded by VAE version {}",
+                    self.store.served_version()
+                ),
+                stored_transitions: stored,
+            };
+        }
         if let Err(not_now) = self.limiter.may_sample(stored, request.batch_size) {
             let reason = not_now.to_string();
             if let NotNow::BatchTooLarge { .. } = not_now {
@@ -315,7 +375,7 @@ impl Replay {
         else {
             return Ok(false);
         };
-        let mut store = EpisodeStore::new(self.config.capacity);
+        let mut store = EpisodeStore::at_version(self.config.capacity, self.store.served_version());
         for e in episodes {
             self.track(
                 e.actor.id.clone(),
@@ -380,6 +440,14 @@ impl Replay {
                 rollout: fraction(c.goal_sources[0]),
                 prior: fraction(c.goal_sources[1]),
                 future: fraction(c.goal_sources[2]),
+            }),
+            vae: self.vae_stats.map(|v| {
+                Box::new(OnlineVaeStats {
+                    served_version: self.store.served_version(),
+                    unencoded_transitions: self.store.unencoded_transitions(),
+                    reencode_remaining: self.store.reencode_remaining(),
+                    ..v
+                })
             }),
         }
     }

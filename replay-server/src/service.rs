@@ -27,9 +27,10 @@ use zenoh::{Session, Wait};
 
 use crate::checkpoint::{self, Counters};
 use crate::config::ReplayOptions;
+use crate::online::{self, OnlineTraining};
 use crate::replay::{Insert, Replay};
 
-fn lock(replay: &Mutex<Replay>) -> MutexGuard<'_, Replay> {
+pub(crate) fn lock(replay: &Mutex<Replay>) -> MutexGuard<'_, Replay> {
     // A panic in one receiving thread must not take the stored data with it.
     replay.lock().unwrap_or_else(|p| p.into_inner())
 }
@@ -66,6 +67,38 @@ pub fn serve(options: &ReplayOptions, shutdown: &Shutdown) -> anyhow::Result<()>
     }
     tracing::info!(method = %options.method, task = task.name, "relabelling goals for");
     let dir = &options.state_dir;
+    let online = match &options.online_vae {
+        Some(vae) => {
+            let Some(pretrained) = &vae.pretrained else {
+                anyhow::bail!(
+                    "[vae] online = true (the default) needs --vae DIR, the phase-1 VAE this server \
+                     trains on; or set online = false in the run file"
+                );
+            };
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("creating the state folder {}", dir.display()))?;
+            let training = OnlineTraining::start(
+                pretrained,
+                dir,
+                &vae.config,
+                online::family_schedule(task),
+                options.replay.limiter.min_size,
+                options.replay.seed,
+            )?;
+            if let Some(want) = options.latent_dim {
+                if training.latents() != want as usize {
+                    anyhow::bail!(
+                        "the VAE in {} has {} latents, --latent-dim says {want}",
+                        pretrained.display(),
+                        training.latents()
+                    );
+                }
+            }
+            replay.train_vae_online(training.served_version(), vae.config.max_behind_batches);
+            Some(training)
+        }
+        None => None,
+    };
     if replay.restore(dir)? {
         let c = replay.counters();
         tracing::info!(
@@ -79,7 +112,14 @@ pub fn serve(options: &ReplayOptions, shutdown: &Shutdown) -> anyhow::Result<()>
         tracing::info!("no checkpoint in {}: starting empty", dir.display());
     }
     let session = options.network.open(Mode::Client)?;
-    let result = serve_on(&session, &topics, Mutex::new(replay), options, shutdown);
+    let result = serve_on(
+        &session,
+        &topics,
+        Mutex::new(replay),
+        online,
+        options,
+        shutdown,
+    );
     wsc_node::network::close(session);
     result
 }
@@ -88,6 +128,7 @@ fn serve_on(
     session: &Session,
     topics: &Topics,
     replay: Mutex<Replay>,
+    online: Option<OnlineTraining>,
     options: &ReplayOptions,
     shutdown: &Shutdown,
 ) -> anyhow::Result<()> {
@@ -139,7 +180,55 @@ fn serve_on(
         topics.admit()
     );
 
+    // The served VAE version's weights, encoded once per version, for actors that ask.
+    let served_vae: Mutex<Option<Vec<u8>>> = Mutex::new(None);
+    let vae_endpoints = match &online {
+        Some(training) => {
+            *served_vae.lock().unwrap_or_else(|p| p.into_inner()) =
+                Some(training.served_weights()?.encode());
+            let publisher = declared(
+                "the VAE weights publisher",
+                &topics.vae(),
+                session.declare_publisher(topics.vae()).wait(),
+            )?;
+            let queryable = declared(
+                "the VAE weights queryable",
+                &topics.vae(),
+                session.declare_queryable(topics.vae()).wait(),
+            )?;
+            tracing::info!("serving the online VAE's weights on {}", topics.vae());
+            Some((publisher, queryable))
+        }
+        None => None,
+    };
+
     thread::scope(|scope| -> anyhow::Result<()> {
+        if let (Some(mut training), Some((publisher, queryable))) = (online, vae_endpoints.as_ref())
+        {
+            let (replay, served_vae) = (&replay, &served_vae);
+            scope.spawn(move || {
+                training.run(replay, shutdown, |weights| {
+                    let bytes = weights.encode();
+                    if let Err(e) = publisher.put(bytes.clone()).wait() {
+                        tracing::warn!("could not publish VAE version {}: {e}", weights.version);
+                    }
+                    *served_vae.lock().unwrap_or_else(|p| p.into_inner()) = Some(bytes);
+                })
+            });
+            scope.spawn(move || {
+                while !shutdown.requested() {
+                    let Ok(Some(query)) = queryable.recv_timeout(POLL) else {
+                        continue;
+                    };
+                    let bytes = served_vae.lock().unwrap_or_else(|p| p.into_inner()).clone();
+                    if let Some(bytes) = bytes {
+                        if let Err(e) = query.reply(query.key_expr().clone(), bytes).wait() {
+                            tracing::warn!("could not answer a VAE weights request: {e}");
+                        }
+                    }
+                }
+            });
+        }
         scope.spawn(|| {
             let mut bad_log = LogLimit::new("dropped episodes");
             while !shutdown.requested() {

@@ -29,6 +29,7 @@ fn service_binaries_document_their_flags() {
                 "--env",
                 "--config",
                 "--state-dir",
+                "--vae",
                 "--zenoh-config",
             ][..],
         ),

@@ -40,7 +40,21 @@ wait_log_every_s = 2.0
 eval_every = 2
 stats_every_s = 0.5
 wait_log_every_s = 2.0
+
+[vae]
+online = false
 "#;
+
+/// [`CONFIG`] with the VAE trained online, on small batches and short epochs so a test sees versions
+/// go by: after the warm-up (100 transitions) every 100 env steps is an epoch, of 1000 batches of 16.
+fn online_config(method: &str) -> String {
+    let config = CONFIG.replace(
+        "[vae]\nonline = false\n",
+        "[vae]\nonline = true\nepoch_env_steps = 100\nbatch_size = 16\n",
+    );
+    assert_ne!(config, CONFIG);
+    format!("method = \"{method}\"\n{config}")
+}
 
 const STARTUP: Duration = Duration::from_secs(120);
 const EXIT: Duration = Duration::from_secs(20);
@@ -54,6 +68,8 @@ struct Run {
     credentials: Option<PathBuf>,
     /// The replay's `--latent-dim` (the phase-1 VAE's, as compose passes it); `None`: not passed.
     latent_dim: Option<u32>,
+    /// The replay's `--vae` (the phase-1 VAE it trains online); `None`: not passed.
+    vae: Option<PathBuf>,
 }
 
 impl Run {
@@ -73,12 +89,17 @@ impl Run {
             config,
             credentials: None,
             latent_dim: None,
+            vae: None,
         }
     }
 
     /// A run as compose starts it: mutual TLS, a certificate per process, the router's access control.
     fn secure(root: &Path, run: &str, actors: &[&str]) -> Self {
-        let mut r = Self::new(root, run);
+        Self::secure_with_config(root, run, actors, CONFIG)
+    }
+
+    fn secure_with_config(root: &Path, run: &str, actors: &[&str], text: &str) -> Self {
+        let mut r = Self::with_config(root, run, text);
         let credentials = root.join("credentials");
         let mut args = vec!["credentials", "init", "--dir"];
         let dir = credentials.to_str().unwrap().to_string();
@@ -159,6 +180,9 @@ impl Run {
         ]);
         if let Some(latents) = self.latent_dim {
             args.extend(["--latent-dim".into(), latents.to_string()]);
+        }
+        if let Some(vae) = &self.vae {
+            args.extend(["--vae".into(), vae.to_str().unwrap().into()]);
         }
         self.spawn("replay", "wsc-replay", &args)
     }
@@ -440,17 +464,31 @@ fn a_her_run_relabels_without_prior_goals_and_evaluates() {
 fn vae_goal_run(method: &str) {
     let dir = tempfile::tempdir().unwrap();
     let p1 = Phase1::make(&dir.path().join("phase1"));
-    let r = Run::with_config(
-        dir.path(),
-        &format!("{method}test"),
-        &format!("method = \"{method}\"\n{CONFIG}"),
-    );
+    let id = format!("{method}-0");
+    // RIG runs as compose starts it: secured, with the VAE trained online by the replay server.
+    let online = method == "rig";
+    let r = if online {
+        let mut r = Run::secure_with_config(
+            dir.path(),
+            &format!("{method}test"),
+            &[&id, "wsc-0"],
+            &online_config(method),
+        );
+        r.vae = Some(p1.vae.clone());
+        r.latent_dim = Some(wsc_tests::PHASE1_VAE_LATENTS);
+        r
+    } else {
+        Run::with_config(
+            dir.path(),
+            &format!("{method}test"),
+            &format!("method = \"{method}\"\n{CONFIG}"),
+        )
+    };
     let mut router = r.router();
     let watch = r.watch();
     let mut replay = r.replay();
     let mut learner = r.learner(&p1);
     // A VAE-goal actor needs no disentangled encoder.
-    let id = format!("{method}-0");
     let mut args = r.common(&format!("actor.{id}"));
     args.extend(["--id", &id, "--config", r.config.to_str().unwrap()].map(String::from));
     args.extend(["--state-dir".into(), r.path("actors")]);
@@ -458,6 +496,9 @@ fn vae_goal_run(method: &str) {
     let mut actor = r.spawn(&id, "wsc-actor", &args);
 
     watch.wait_replay("100 transitions", |r| r.inserted_transitions >= 100);
+    if online {
+        check_online_vae(&r, &watch, &id, &mut replay);
+    }
     watch.wait_learner("10 updates", |l| l.updates >= 10);
     if method == "her" {
         let replay = watch.wait_replay("future goals", |r| {
@@ -482,7 +523,7 @@ fn vae_goal_run(method: &str) {
     if method != "rig" {
         terminate_cleanly([&mut actor, &mut learner, &mut replay]);
         assert!(router.terminate(EXIT).success());
-        evaluate_vae_goal_run(dir.path(), &p1, method);
+        evaluate_vae_goal_run(dir.path(), &p1, method, &p1.vae);
         return;
     }
 
@@ -504,15 +545,59 @@ fn vae_goal_run(method: &str) {
 
     terminate_cleanly([&mut wrong, &mut actor, &mut learner, &mut replay]);
     assert!(router.terminate(EXIT).success());
-    evaluate_vae_goal_run(dir.path(), &p1, method);
+    // The policy is evaluated with the VAE version the replay served last, a VAE folder like phase 1's.
+    let served = dir.path().join("replay").join("online-vae");
+    assert!(served.join("model.json").is_file() && served.join("vae.safetensors").is_file());
+    evaluate_vae_goal_run(dir.path(), &p1, method, &served);
+}
+
+/// The online VAE through the real processes: the replay trains version 1 and later, re-encodes
+/// what it stores, and serves every batch at one version; the actor encodes with the broadcast
+/// version; the learner reports its batches' versions; and a replay restarted from its checkpoint
+/// goes on from the version it had.
+fn check_online_vae(r: &Run, watch: &StatsWatch, actor: &str, replay: &mut Process) {
+    let stats = watch.wait_replay("VAE version 2 served", |s| {
+        s.vae.as_ref().is_some_and(|v| v.served_version >= 2)
+    });
+    let vae = stats.vae.unwrap();
+    let round = vae.last_round.expect("a finished round");
+    assert!(
+        round.batches >= 1000 && round.loss.is_finite() && round.kl >= 0.0,
+        "{vae:?}"
+    );
+    // rlkit's custom_schedule_2 for push: 1000 batches after each of the first ten epochs.
+    assert!(vae.trained_batches >= 2000, "{vae:?}");
+    assert!(vae.encoded_frames > 0, "{vae:?}");
+    watch.wait_actor(actor, "VAE version 2 in the actor", |a| a.vae_version >= 2);
+    let learner = watch.wait_learner("a batch of VAE version 2", |l| {
+        l.batch_vae_version.is_some_and(|v| v >= 2)
+    });
+    assert!(learner.batch_vae_age.is_some(), "{learner:?}");
+
+    let status = replay.terminate(EXIT);
+    assert!(status.success(), "{status}:\n{}", replay.log_text());
+    let saved = replay
+        .log_text()
+        .lines()
+        .filter(|l| l.contains("serving a new observation VAE version"))
+        .filter_map(|l| number_after(l, "version="))
+        .max()
+        .expect("the replay logged the versions it served");
+    *replay = r.replay();
+    let restored = wait_until("the restarted replay to restore its VAE", STARTUP, || {
+        let log = replay.log_text();
+        let line = log.lines().find(|l| l.contains("online VAE restored"))?;
+        number_after(line, "version=")
+    });
+    assert_eq!(restored, saved, "{}", replay.log_text());
 }
 
 /// `wsc eval` on a finished run in `dir`: it reads the method from the run's configuration.
-fn evaluate_vae_goal_run(dir: &std::path::Path, p1: &Phase1, method: &str) {
+fn evaluate_vae_goal_run(dir: &std::path::Path, p1: &Phase1, method: &str, vae: &Path) {
     let run_json = serde_json::json!({
         "task": "push1",
         "disentangle": p1.disentangle,
-        "vae": p1.vae,
+        "vae": vae,
         "goals": p1.goals,
         "config": "run.toml",
         "learner": "learner",
@@ -566,6 +651,7 @@ fn episode(steps: u32) -> Episode {
         goal_dim: 2,
         factor_dim: 4,
         latent_dim: 8,
+        vae_version: 0,
         frames: vec![128; states * IMAGE_BYTES],
         actions: vec![0.1; steps as usize * 2],
         goal: vec![0.5, 0.5],

@@ -25,6 +25,8 @@ fn stats_are_json_that_the_monitor_and_python_zenoh_read() {
     wait_until("the router", Duration::from_secs(20), || {
         std::net::TcpStream::connect(("127.0.0.1", port)).ok()
     });
+    let offline = dir.path().join("run.toml");
+    std::fs::write(&offline, "[vae]\nonline = false\n").unwrap();
     let mut replay = Process::spawn(
         "replay",
         "wsc-replay",
@@ -36,6 +38,9 @@ fn stats_are_json_that_the_monitor_and_python_zenoh_read() {
             "--insecure".into(),
             "--state-dir".into(),
             dir.path().join("state").to_str().unwrap().into(),
+            // Only its stats are read: no VAE to train.
+            "--config".into(),
+            offline.to_str().unwrap().into(),
         ],
         logs,
     );

@@ -154,6 +154,9 @@ fn actors_in_another_namespace_join_the_run_through_their_router() {
     let net = |endpoint: &str| s(&["--run", "netns", "--connect", endpoint]);
     let mut replay_args = net(&main_endpoint);
     replay_args.extend(s(&["--config", &config, "--state-dir", &path("replay")]));
+    // The VAE trained online, as compose runs it: its versions reach the far actors through their
+    // edge router.
+    replay_args.extend(s(&["--vae", p1.vae.to_str().unwrap()]));
     replay_args.extend(identity(&credentials, "replay"));
     let _replay = Process::spawn_in(main, "replay", "wsc-replay", &replay_args, logs);
     let mut learner_args = net(&main_endpoint);

@@ -73,13 +73,16 @@ struct Cells {
     loss: String,
     alpha: String,
     distance: String,
+    /// The observation VAE version in use (trained online by the replay server).
+    vae: String,
     bad: String,
 }
 
 impl Cells {
     /// A row without a record (a liveliness token only): a dash in every cell.
     fn empty() -> Self {
-        let [rate, version, lag, limiter, loss, alpha, distance, bad] = ["-"; 8].map(String::from);
+        let [rate, version, lag, limiter, loss, alpha, distance, vae, bad] =
+            ["-"; 9].map(String::from);
         Self {
             rate,
             version,
@@ -88,6 +91,7 @@ impl Cells {
             loss,
             alpha,
             distance,
+            vae,
             bad,
         }
     }
@@ -102,6 +106,7 @@ impl Cells {
                     _ => "-".into(),
                 },
                 distance: fmt(a.last_eval_final_distance, 4),
+                vae: a.vae_version.to_string(),
                 bad: a.bad_messages.to_string(),
                 ..Cells::empty()
             },
@@ -124,6 +129,17 @@ impl Cells {
                         .policy_lag
                         .map_or("-".into(), |l| format!("{}..{}", l.min, l.max)),
                     limiter: format!("{limiter} ({} stored)", r.stored_transitions),
+                    vae: r.vae.as_deref().map_or("-".into(), |v| {
+                        let mut cell =
+                            format!("{} ({} batches", v.served_version, v.trained_batches);
+                        if v.newest_version > v.served_version {
+                            cell += &format!(", {} re-encoding", v.newest_version);
+                        }
+                        if let Some(kl) = v.last_round.map(|r| r.kl) {
+                            cell += &format!(", kl {kl:.2}");
+                        }
+                        cell + ")"
+                    }),
                     bad: r.bad_messages.to_string(),
                     ..Cells::empty()
                 }
@@ -137,6 +153,10 @@ impl Cells {
                     fmt(l.losses.map(|x| x.policy), 3)
                 ),
                 alpha: fmt(Some(l.alpha), 4),
+                vae: match (l.batch_vae_version, l.batch_vae_age) {
+                    (Some(v), Some(age)) => format!("{v} (age {age})"),
+                    _ => "-".into(),
+                },
                 bad: l.bad_messages.to_string(),
                 ..Cells::empty()
             },
@@ -164,6 +184,7 @@ fn table(latest: &BTreeMap<ProcessKey, Seen>, alive: &BTreeSet<ProcessKey>) -> S
         "loss",
         "alpha",
         "goal_dist",
+        "vae",
         "bad",
     ];
     let mut rows: Vec<Vec<String>> = vec![header.iter().map(|s| s.to_string()).collect()];
@@ -190,6 +211,7 @@ fn table(latest: &BTreeMap<ProcessKey, Seen>, alive: &BTreeSet<ProcessKey>) -> S
             cells.loss,
             cells.alpha,
             cells.distance,
+            cells.vae,
             cells.bad,
         ]);
     }

@@ -6,9 +6,9 @@
 //! | identity | may publish | may serve (queryable, reply) | may ask | may subscribe |
 //! |---|---|---|---|---|
 //! | learner | weights, its stats | weights | sample | stats |
-//! | replay | its stats | sample, admit | - | episodes, weights, actors' liveliness |
-//! | actor X | episodes/X, stats/actor/X | - | admit, weights | weights |
-//! | edge P | what its actors (`actor-P-*`) may | - | admit, weights | weights |
+//! | replay | vae, its stats | sample, admit, vae | - | episodes, weights, actors' liveliness |
+//! | actor X | episodes/X, stats/actor/X | - | admit, weights, vae | weights, vae |
+//! | edge P | what its actors (`actor-P-*`) may | - | admit, weights, vae | weights, vae |
 //! | monitor | - | - | liveliness | stats, liveliness |
 //! | router | everything (on an edge router: the main router's traffic) | | | |
 //!
@@ -58,8 +58,9 @@ fn grants(topics: &Topics, identity: &Identity) -> Vec<Grant> {
             grant(TOKEN, vec![topics.alive_of(Role::Learner)]),
         ],
         Identity::Replay => vec![
-            grant(PUT, vec![topics.stats_of(Role::Replay)]),
-            grant(SERVE, vec![topics.sample(), topics.admit()]),
+            // It trains the observation VAE online and is the only source of its versions.
+            grant(PUT, vec![topics.vae(), topics.stats_of(Role::Replay)]),
+            grant(SERVE, vec![topics.sample(), topics.admit(), topics.vae()]),
             // The learner's weights give it the stale window's reference version.
             grant(SUBSCRIBE, vec![topics.all_episodes(), topics.weights()]),
             grant(TOKEN, vec![topics.alive_of(Role::Replay)]),
@@ -73,8 +74,8 @@ fn grants(topics: &Topics, identity: &Identity) -> Vec<Grant> {
             let [episodes, stats, alive] = topics.actor_keys(&actors);
             vec![
                 grant(PUT, vec![episodes, stats]),
-                grant(ASK, vec![topics.admit(), topics.weights()]),
-                grant(SUBSCRIBE, vec![topics.weights()]),
+                grant(ASK, vec![topics.admit(), topics.weights(), topics.vae()]),
+                grant(SUBSCRIBE, vec![topics.weights(), topics.vae()]),
                 grant(TOKEN, vec![alive]),
             ]
         }

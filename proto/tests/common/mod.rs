@@ -19,6 +19,7 @@ pub fn episode(steps: u32) -> Episode {
         goal_dim: 2,
         factor_dim: 4,
         latent_dim: 3,
+        vae_version: 0,
         frames: (0..states * IMAGE_BYTES).map(|i| (i % 251) as u8).collect(),
         actions: (0..steps * 2).map(|i| i as f32 * 0.01).collect(),
         goal: vec![0.25, 0.75],

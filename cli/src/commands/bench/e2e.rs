@@ -380,6 +380,18 @@ fn measure_one(
     let run = format!("bench-e2e-{actors}");
     let s = |p: &Path| p.display().to_string();
     let p1 = &args.phase1;
+    // The loop as its PyTorch peer runs it: with the phase-1 VAE fixed (the online VAE's cost is
+    // `wsc bench vae`'s), whatever the run file says.
+    let run_config = &RunConfig {
+        vae: wsc_config::vae::OnlineVaeConfig {
+            online: false,
+            ..run_config.vae.clone()
+        },
+        ..run_config.clone()
+    };
+    let config_path = root.join("run.toml");
+    std::fs::write(&config_path, run_config.to_toml())
+        .with_context(|| format!("writing {}", config_path.display()))?;
     let common = |extra: &[String]| -> Vec<String> {
         let mut v: Vec<String> = vec![
             "--run".into(),
@@ -387,7 +399,7 @@ fn measure_one(
             "--env".into(),
             args.task.clone(),
             "--config".into(),
-            s(&args.config),
+            s(&config_path),
             "--connect".into(),
             endpoint.clone(),
             "--insecure".into(),
@@ -423,6 +435,7 @@ fn measure_one(
         method: run_config.method,
         latent_dim: Some(wsc_models::vae::read_info(&p1.join("vae"))?.latents as u32),
         replay: run_config.replay.clone(),
+        online_vae: None,
         network: network.clone(),
     };
     services.start("replay", &logs, move |shutdown| {

@@ -39,6 +39,7 @@ fn episode(index: u64, latents: usize) -> Episode {
         seed: index,
         task: "push1".into(),
         policy_version: index,
+        vae_version: 0,
         steps: steps as u32,
         action_dim: 2,
         goal_dim: 2,

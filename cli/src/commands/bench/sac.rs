@@ -66,6 +66,8 @@ fn reply(n: usize) -> Vec<u8> {
         rewards: v(n, -1.0, 0.0),
         oldest_policy_version: 0,
         inserted_transitions: 0,
+        vae_version: 0,
+        vae_newest: 0,
     })
     .encode()
 }

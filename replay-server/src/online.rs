@@ -1,0 +1,557 @@
+//! The observation VAE trained online (reference section 4.4), on a thread of the replay server,
+//! beside the images it trains on: a training batch never crosses the network, and re-encoding the
+//! store with a new version reads the frames where they lie.
+//!
+//! One thread does all of it, in this order of priority:
+//! 1. encode what the store lacks: episodes that arrived encoded by an old version (at the served
+//!    version), then, while a new version is being filled in, every episode at that version;
+//! 2. serve the new version once every episode has it ([`crate::store::EpisodeStore::try_swap`]),
+//!    broadcast its weights to the actors and checkpoint it;
+//! 3. train the batches the schedule owes (rlkit's `custom_schedule` / `custom_schedule_2`, counted in
+//!    epochs of inserted env steps after the warm-up), in short chunks so new episodes are encoded
+//!    between them; when nothing more is owed the round ends and its weights become the next version.
+//!
+//! The sampler's lock is held only to take jobs, fill results and copy training frames, so no SAC
+//! batch waits for the VAE.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use wsc_config::vae::{epochs_completed, OnlineVaeConfig, VaeSchedule};
+use wsc_models::online_vae::{FrozenVae, OnlineVae, OnlineVaeError};
+use wsc_node::shutdown::Shutdown;
+use wsc_proto::messages::Weights;
+use wsc_proto::stats::{OnlineVaeStats, VaeRound};
+
+use crate::replay::Replay;
+use crate::service::lock;
+
+/// Where the online VAE's checkpoint lives in the replay's state folder. It is a VAE folder like
+/// `wsc vae`'s (so `wsc eval` and actors load it as such) plus the optimiser and the counters.
+pub const DIR_NAME: &str = "online-vae";
+
+#[derive(Debug, thiserror::Error)]
+pub enum OnlineError {
+    #[error("the online VAE: {0}")]
+    Vae(#[from] OnlineVaeError),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("the store asks for latents of VAE version {asked}, but this thread holds {served} (served) and {trained} (trained)")]
+    Version {
+        asked: u64,
+        served: u64,
+        trained: u64,
+    },
+}
+
+/// Training batches between looks at the store for new episodes to encode.
+const CHUNK: u64 = 10;
+const IDLE: Duration = Duration::from_millis(200);
+
+pub struct OnlineTraining {
+    trainer: OnlineVae,
+    served: FrozenVae,
+    schedule: VaeSchedule,
+    warmup_env_steps: u64,
+    epoch_env_steps: u64,
+    batch_size: usize,
+    rng: ChaCha8Rng,
+    checkpoint_dir: PathBuf,
+    round: RoundSums,
+    /// The batch count at which the round in progress ends: what the schedule owed when it began.
+    round_ends_at: Option<u64>,
+    last_round: Option<VaeRound>,
+    encoded_frames: u64,
+    /// Frames and seconds of the re-encoding in progress, for its rate.
+    reencode: (u64, f64),
+    encode_frames_per_s: Option<f64>,
+    /// Set when training failed (a diverged loss): the last good version stays served.
+    stopped: bool,
+}
+
+#[derive(Debug, Default)]
+struct RoundSums {
+    batches: u64,
+    loss: f64,
+    reconstruction: f64,
+    kl: f64,
+    started: Option<Instant>,
+}
+
+impl OnlineTraining {
+    /// The phase-1 VAE in `pretrained` as version 0, or the checkpoint in `state_dir` when there is
+    /// one (then training resumes from its batch count and version).
+    pub fn start(
+        pretrained: &Path,
+        state_dir: &Path,
+        config: &OnlineVaeConfig,
+        schedule: VaeSchedule,
+        warmup_env_steps: u64,
+        seed: u64,
+    ) -> Result<Self, OnlineError> {
+        let beta = match config.beta {
+            Some(beta) => beta,
+            None => {
+                wsc_models::vae::read_info(pretrained)
+                    .map_err(OnlineVaeError::from)?
+                    .config
+                    .beta
+            }
+        };
+        let mut trainer = OnlineVae::from_pretrained(pretrained, config.lr, beta)?;
+        let checkpoint_dir = state_dir.join(DIR_NAME);
+        let restored = readable(&checkpoint_dir).or_else(|| readable(&previous(&checkpoint_dir)));
+        if let Some(dir) = &restored {
+            trainer.load(dir)?;
+            tracing::info!(
+                version = trainer.version(),
+                batches = trainer.batches(),
+                "online VAE restored from {}",
+                dir.display()
+            );
+        }
+        let served = trainer.frozen()?;
+        let training = Self {
+            trainer,
+            served,
+            schedule,
+            warmup_env_steps,
+            epoch_env_steps: config.epoch_env_steps,
+            batch_size: config.batch_size as usize,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x0076_6165),
+            checkpoint_dir,
+            round: RoundSums::default(),
+            round_ends_at: None,
+            last_round: None,
+            encoded_frames: 0,
+            reencode: (0, 0.0),
+            encode_frames_per_s: None,
+            stopped: false,
+        };
+        if restored.is_none() {
+            // Version 0 on disk from the start, so evaluation always finds the VAE the run serves.
+            training.checkpoint()?;
+        }
+        tracing::info!(
+            schedule = schedule.name(),
+            beta,
+            lr = config.lr,
+            batch = config.batch_size,
+            epoch_env_steps = config.epoch_env_steps,
+            "training the observation VAE online"
+        );
+        Ok(training)
+    }
+
+    pub fn served_version(&self) -> u64 {
+        self.served.version()
+    }
+
+    pub fn latents(&self) -> usize {
+        self.served.latents()
+    }
+
+    /// The served version's weights, for the actors.
+    pub fn served_weights(&self) -> Result<Weights, OnlineError> {
+        Ok(self.served.weights()?)
+    }
+
+    /// Runs until `shutdown`. `publish` gets each newly served version's weights.
+    pub fn run(
+        &mut self,
+        replay: &Mutex<Replay>,
+        shutdown: &Shutdown,
+        mut publish: impl FnMut(&Weights),
+    ) {
+        // At once: actors that hold a version this server lost in a crash go back to the served one.
+        match self.served.weights() {
+            Ok(w) => publish(&w),
+            Err(e) => tracing::warn!("could not publish the served VAE: {e}"),
+        }
+        let mut errors = wsc_node::log_limit::LogLimit::new("online VAE errors");
+        while !shutdown.requested() {
+            match self.step(replay, &mut publish) {
+                Ok(true) => {}
+                Ok(false) => {
+                    shutdown.sleep(IDLE);
+                }
+                Err(e) => {
+                    // Training stops; encoding for the served version goes on, so no stored
+                    // episode is left unsampled.
+                    errors.warn(format_args!(
+                        "{e}; the online VAE stops training and version {} stays served",
+                        self.served.version()
+                    ));
+                    self.stopped = true;
+                    shutdown.sleep(IDLE);
+                }
+            }
+            // Computed before the lock is taken: `stats` takes it itself.
+            let stats = self.stats(replay);
+            lock(replay).set_vae_stats(stats);
+        }
+    }
+
+    /// One piece of work; `false` when there was none.
+    pub fn step(
+        &mut self,
+        replay: &Mutex<Replay>,
+        publish: &mut impl FnMut(&Weights),
+    ) -> Result<bool, OnlineError> {
+        let job = lock(replay).store().next_job();
+        if let Some(job) = job {
+            let started = Instant::now();
+            // The store asks only for the served version or the one this thread made next.
+            let latents = if job.version == self.served.version() {
+                self.served.encode(&job.episode.frames)?
+            } else if job.version == self.trainer.version() {
+                self.trainer.encode(&job.episode.frames)?
+            } else {
+                return Err(OnlineError::Version {
+                    asked: job.version,
+                    served: self.served.version(),
+                    trained: self.trainer.version(),
+                });
+            };
+            let frames = job.episode.steps as u64 + 1;
+            self.encoded_frames += frames;
+            self.reencode.0 += frames;
+            self.reencode.1 += started.elapsed().as_secs_f64();
+            lock(replay)
+                .store_mut()
+                .fill(job.start, job.version, latents);
+            return Ok(true);
+        }
+        if lock(replay).store_mut().try_swap() {
+            self.served = self.trainer.frozen()?;
+            if self.reencode.1 > 0.0 {
+                self.encode_frames_per_s = Some(self.reencode.0 as f64 / self.reencode.1);
+            }
+            self.reencode = (0, 0.0);
+            publish(&self.served.weights()?);
+            self.checkpoint()?;
+            tracing::info!(
+                version = self.served.version(),
+                batches = self.trainer.batches(),
+                frames_per_s = self.encode_frames_per_s,
+                "serving a new observation VAE version"
+            );
+            return Ok(true);
+        }
+        if self.stopped {
+            return Ok(false);
+        }
+        let ends_at = match self.round_ends_at {
+            Some(at) => at,
+            None => {
+                let owed = self.owed(replay);
+                if owed == 0 {
+                    return Ok(false);
+                }
+                let at = self.trainer.batches() + owed;
+                self.round_ends_at = Some(at);
+                self.round.started = Some(Instant::now());
+                at
+            }
+        };
+        for _ in 0..ends_at.saturating_sub(self.trainer.batches()).min(CHUNK) {
+            let frames = {
+                let r = lock(replay);
+                r.store().random_frames(self.batch_size, &mut self.rng)
+            };
+            let step = self.trainer.train_batch(&frames)?;
+            self.round.batches += 1;
+            self.round.loss += step.loss;
+            self.round.reconstruction += step.reconstruction;
+            self.round.kl += step.kl;
+        }
+        if self.trainer.batches() >= ends_at {
+            self.round_ends_at = None;
+            let version = self.trainer.finish_round();
+            let sums = std::mem::take(&mut self.round);
+            let n = sums.batches.max(1) as f64;
+            self.last_round = Some(VaeRound {
+                batches: sums.batches,
+                loss: sums.loss / n,
+                reconstruction: sums.reconstruction / n,
+                kl: sums.kl / n,
+                seconds: sums.started.map_or(0.0, |t| t.elapsed().as_secs_f64()),
+            });
+            lock(replay).store_mut().begin_next(version);
+            tracing::info!(
+                version,
+                batches = sums.batches,
+                loss = sums.loss / n,
+                kl = sums.kl / n,
+                "online VAE round done; re-encoding the store with it"
+            );
+        }
+        Ok(true)
+    }
+
+    /// Batches the schedule owes by now.
+    fn owed(&self, replay: &Mutex<Replay>) -> u64 {
+        let (inserted, stored) = {
+            let r = lock(replay);
+            (r.counters().inserted_transitions, r.stored_transitions())
+        };
+        if stored == 0 {
+            return 0;
+        }
+        let epochs = epochs_completed(inserted, self.warmup_env_steps, self.epoch_env_steps);
+        self.schedule
+            .batches_through(epochs)
+            .saturating_sub(self.trainer.batches())
+    }
+
+    fn stats(&self, replay: &Mutex<Replay>) -> OnlineVaeStats {
+        let owed = self.owed(replay);
+        let r = lock(replay);
+        OnlineVaeStats {
+            served_version: r.store().served_version(),
+            newest_version: self.trainer.version(),
+            trained_batches: self.trainer.batches(),
+            owed_batches: if self.stopped { 0 } else { owed },
+            last_round: self.last_round,
+            unencoded_transitions: r.store().unencoded_transitions(),
+            reencode_remaining: r.store().reencode_remaining(),
+            encoded_frames: self.encoded_frames,
+            encode_frames_per_s: self.encode_frames_per_s,
+        }
+    }
+
+    /// Writes the served version (which is the trainer's at a swap) into a fresh folder and puts it
+    /// in place of the previous checkpoint, which is kept as `online-vae.prev`.
+    fn checkpoint(&self) -> Result<(), OnlineError> {
+        let dir = &self.checkpoint_dir;
+        let staging = dir.with_extension("tmp");
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| OnlineError::Io { path, source }
+        };
+        let _ = std::fs::remove_dir_all(&staging);
+        std::fs::create_dir_all(&staging).map_err(io(&staging))?;
+        self.trainer.save(&staging)?;
+        self.served.export(&staging)?;
+        let prev = previous(dir);
+        if dir.exists() {
+            let _ = std::fs::remove_dir_all(&prev);
+            std::fs::rename(dir, &prev).map_err(io(dir))?;
+        }
+        std::fs::rename(&staging, dir).map_err(io(dir))?;
+        Ok(())
+    }
+}
+
+fn previous(dir: &Path) -> PathBuf {
+    dir.with_extension("prev")
+}
+
+/// `dir` when it holds a whole checkpoint.
+fn readable(dir: &Path) -> Option<PathBuf> {
+    let whole = [
+        "model.json",
+        wsc_models::online_vae::WEIGHTS_FILE,
+        wsc_models::online_vae::ADAM_FILE,
+    ]
+    .iter()
+    .all(|f| dir.join(f).is_file());
+    whole.then(|| dir.to_path_buf())
+}
+
+/// The reference's schedule for a task's scene family: Push `custom_schedule_2`, Pickup and Door
+/// `custom_schedule` (reference section 4.4).
+pub fn family_schedule(task: &wsc_tasks::Task) -> VaeSchedule {
+    match task.family {
+        wsc_tasks::Family::Push { .. } => VaeSchedule::CustomSchedule2,
+        _ => VaeSchedule::CustomSchedule,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::tests::episode;
+    use wsc_config::replay::{LimiterConfig, ReplayConfig};
+    use wsc_models::vae::VaeConfig;
+    use wsc_node::method::Method;
+    use wsc_proto::messages::{SampleKind, SampleReply, SampleRequest, IMAGE_BYTES};
+
+    /// A phase-1 VAE of 3 latents (the test episodes' size), barely trained.
+    fn pretrained(dir: &Path) {
+        let images: Vec<u8> = (0..8 * IMAGE_BYTES).map(|i| (i % 251) as u8).collect();
+        let config = VaeConfig {
+            latents: 3,
+            beta: 1.0,
+            batch: 4,
+            epochs: 1,
+            batches_per_epoch: 1,
+            test_fraction: 0.0,
+            ..Default::default()
+        };
+        wsc_models::vae::train(&config, &images, tch::Device::Cpu, dir, |_| {}).unwrap();
+    }
+
+    fn replay() -> Mutex<Replay> {
+        let task = wsc_tasks::Task::by_name("push1").unwrap();
+        let config = ReplayConfig {
+            capacity: 1000,
+            limiter: LimiterConfig {
+                samples_per_insert: 1000.0,
+                min_size: 20,
+                tolerance_steps: 1e9,
+                max_batch: 64,
+            },
+            ..Default::default()
+        };
+        Mutex::new(Replay::new(task, Method::Wsc, config).unwrap())
+    }
+
+    #[test]
+    fn a_round_trains_what_is_owed_and_every_latent_is_then_the_new_versions() {
+        let dir = tempfile::tempdir().unwrap();
+        let phase1 = dir.path().join("phase1");
+        pretrained(&phase1);
+        let state = dir.path().join("state");
+        std::fs::create_dir_all(&state).unwrap();
+        let config = OnlineVaeConfig {
+            epoch_env_steps: 10,
+            batch_size: 4,
+            ..Default::default()
+        };
+        let replay = replay();
+        let mut online = OnlineTraining::start(
+            &phase1,
+            &state,
+            &config,
+            VaeSchedule::CustomSchedule2,
+            20,
+            0,
+        )
+        .unwrap();
+        lock(&replay).train_vae_online(online.served_version(), 500);
+        // 30 transitions: the warm-up (20) and one epoch of 10, so version 1 is 1000 batches.
+        for i in 0..3 {
+            assert!(matches!(
+                lock(&replay).insert(episode(i, 10)),
+                crate::replay::Insert::Stored { .. }
+            ));
+        }
+        // 1000 batches owed, 500 let through: actors wait for the VAE as the reference's loop does.
+        let stats = online.stats(&replay);
+        lock(&replay).set_vae_stats(stats);
+        let admission = lock(&replay).admission();
+        assert!(
+            !admission.admitted && admission.reason.contains("1000 batches behind"),
+            "{admission:?}"
+        );
+        let mut published = Vec::new();
+        let mut steps = 0;
+        while published.is_empty() {
+            assert!(online
+                .step(&replay, &mut |w: &Weights| published.push(w.version))
+                .unwrap());
+            steps += 1;
+            assert!(steps < 200, "no version after {steps} steps");
+        }
+        assert_eq!(published, [1]);
+        assert_eq!(online.trainer.batches(), 1000);
+        assert_eq!(online.served_version(), 1);
+        // Nothing more is owed until the next epoch.
+        assert!(!online.step(&replay, &mut |_: &Weights| {}).unwrap());
+        let stats = online.stats(&replay);
+        lock(&replay).set_vae_stats(stats);
+        assert!(lock(&replay).admission().admitted);
+
+        // Every stored episode's served latents are version 1's encoding of its frames, and a batch
+        // says so.
+        let r = lock(&replay);
+        for k in 0..30 {
+            let at = r.store().locate(k).unwrap();
+            let want = online.served.encode(&at.episode.frames).unwrap();
+            assert_eq!(at.latents, &want[..], "transition {k}");
+            assert_ne!(at.latents, &at.episode.observation_latents[..]);
+        }
+        drop(r);
+        let reply = lock(&replay).sample(&SampleRequest {
+            batch_size: 8,
+            kind: SampleKind::Wsc,
+            with_images: false,
+        });
+        let SampleReply::Batch(batch) = reply else {
+            panic!("{reply:?}")
+        };
+        assert_eq!((batch.vae_version, batch.vae_newest), (1, 1));
+
+        // A restart goes on from version 1 and its 1000 batches, with the same weights.
+        let again = OnlineTraining::start(
+            &phase1,
+            &state,
+            &config,
+            VaeSchedule::CustomSchedule2,
+            20,
+            0,
+        )
+        .unwrap();
+        assert_eq!((again.served_version(), again.trainer.batches()), (1, 1000));
+        let frames = &lock(&replay)
+            .store()
+            .episodes()
+            .next()
+            .unwrap()
+            .frames
+            .clone();
+        assert_eq!(
+            again.served.encode(frames).unwrap(),
+            online.served.encode(frames).unwrap()
+        );
+        // And the checkpoint is a VAE folder `wsc eval` loads.
+        wsc_models::vae::load(&state.join(DIR_NAME)).unwrap();
+    }
+
+    #[test]
+    fn episodes_of_another_version_are_held_back_until_encoded() {
+        let dir = tempfile::tempdir().unwrap();
+        let phase1 = dir.path().join("phase1");
+        pretrained(&phase1);
+        let replay = replay();
+        let config = OnlineVaeConfig::default();
+        let schedule = VaeSchedule::CustomSchedule;
+        let mut online =
+            OnlineTraining::start(&phase1, dir.path(), &config, schedule, 1_000_000, 0).unwrap();
+        lock(&replay).train_vae_online(online.served_version(), u64::MAX);
+        // Encoded by a version this server does not serve (an actor that kept one a crash lost).
+        for i in 0..3 {
+            let mut e = episode(i, 10);
+            e.vae_version = 2;
+            lock(&replay).insert(e);
+        }
+        let request = SampleRequest {
+            batch_size: 8,
+            kind: SampleKind::Wsc,
+            with_images: false,
+        };
+        let reply = lock(&replay).sample(&request);
+        assert!(
+            matches!(&reply, SampleReply::NotReady { reason, .. } if reason.contains("VAE version 0")),
+            "{reply:?}"
+        );
+        for _ in 0..3 {
+            assert!(online.step(&replay, &mut |_: &Weights| {}).unwrap());
+        }
+        assert_eq!(lock(&replay).store().unencoded_transitions(), 0);
+        let reply = lock(&replay).sample(&request);
+        let SampleReply::Batch(batch) = reply else {
+            panic!("{reply:?}")
+        };
+        assert_eq!(batch.vae_version, 0);
+        // Nothing is owed before the warm-up ends.
+        assert!(!online.step(&replay, &mut |_: &Weights| {}).unwrap());
+    }
+}

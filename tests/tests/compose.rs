@@ -1,0 +1,93 @@
+//! `deploy/compose up` as a user runs it, for every method, at a tiny budget: phase 1 (dataset,
+//! disentangled encoder, the method's own VAE), the secured phase 2 with the VAE trained online, and
+//! the evaluation, with runs and the phase-1 cache in a temporary folder (`WSC_RUNS`).
+
+use std::path::Path;
+use std::process::Command;
+
+/// Small enough to finish in well under a minute per method: a 100-step warm-up, epochs of 100 env
+/// steps and VAE batches of 16.
+const CONFIG: &str = r#"
+[sac]
+hidden = [32, 32]
+
+[replay]
+capacity = 5000
+stats_every_s = 0.5
+
+[replay.limiter]
+samples_per_insert = 4.0
+min_size = 100
+tolerance_steps = 200.0
+max_batch = 32
+
+[learner]
+batch_size = 32
+publish_every = 5
+log_every_s = 1.0
+stats_every_s = 0.5
+
+[actor]
+eval_every = 2
+stats_every_s = 0.5
+
+[vae]
+epoch_env_steps = 100
+batch_size = 16
+# As the reference's sequential loop: the actors wait for each round, so the 300-step run sees one.
+max_behind_batches = 0
+"#;
+
+fn compose_up(runs: &Path, config: &Path, method: &str) -> String {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let port = wsc_tests::free_port().to_string();
+    let run = format!("ci-{method}");
+    let output = Command::new(repo.join("deploy/compose"))
+        .args(["up", "--run", &run, "--method", method, "--budget", "300"])
+        .args(["--actors", "1", "--goals", "2", "--port", &port])
+        .args(["--disentangle-iters", "2", "--vae-epochs", "1"])
+        .arg("--config")
+        .arg(config)
+        .env("WSC_RUNS", runs)
+        .output()
+        .expect("running deploy/compose");
+    let log = String::from_utf8_lossy(&output.stderr).into_owned();
+    assert!(
+        output.status.success(),
+        "compose up --method {method}:\n{log}"
+    );
+    log
+}
+
+#[test]
+fn every_method_runs_from_compose_up_with_the_vae_trained_online() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("tiny.toml");
+    std::fs::write(&config, CONFIG).unwrap();
+    let runs = dir.path().join("runs");
+    for method in ["wsc", "her", "rig"] {
+        let log = compose_up(&runs, &config, method);
+        let run = runs.join(format!("ci-{method}"));
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(run.join("eval.json")).unwrap())
+                .unwrap_or_else(|e| panic!("{method}: eval.json: {e}\n{log}"));
+        assert_eq!(report["method"], method, "{report}");
+        assert!(
+            report["trained"]["final_distance_mean"]
+                .as_f64()
+                .is_some_and(|d| d.is_finite() && d >= 0.0),
+            "{report}"
+        );
+        // The policy was evaluated with the VAE the replay trained and served last.
+        let info: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).unwrap()).unwrap();
+        let vae = Path::new(info["vae"].as_str().unwrap());
+        assert_eq!(vae, run.join("replay/online-vae"), "{info}");
+        assert!(vae.join("model.json").is_file());
+        let replay_log = std::fs::read_to_string(run.join("logs/replay.log")).unwrap();
+        assert!(
+            replay_log.contains("serving a new observation VAE version"),
+            "{method}: no VAE version served:\n{replay_log}"
+        );
+    }
+}
