@@ -153,6 +153,17 @@ impl OnlineTraining {
         self.served.version()
     }
 
+    /// The admission gate for this VAE: inserts wait while it owes more than `max_behind` batches.
+    pub fn gate(&self, max_behind: u64) -> crate::replay::VaeGate {
+        crate::replay::VaeGate {
+            schedule: self.schedule,
+            warmup_env_steps: self.warmup_env_steps,
+            epoch_env_steps: self.epoch_env_steps,
+            max_behind,
+            trained: self.trainer.batches(),
+        }
+    }
+
     pub fn latents(&self) -> usize {
         self.served.latents()
     }
@@ -194,7 +205,9 @@ impl OnlineTraining {
             }
             // Computed before the lock is taken: `stats` takes it itself.
             let stats = self.stats(replay);
-            lock(replay).set_vae_stats(stats);
+            let mut r = lock(replay);
+            r.set_vae_stats(stats);
+            r.set_vae_trained(self.trainer.batches(), self.stopped);
         }
     }
 
@@ -271,6 +284,7 @@ impl OnlineTraining {
             self.round.reconstruction += step.reconstruction;
             self.round.kl += step.kl;
         }
+        lock(replay).set_vae_trained(self.trainer.batches(), false);
         if self.trainer.batches() >= ends_at {
             self.round_ends_at = None;
             let version = self.trainer.finish_round();
@@ -435,7 +449,8 @@ mod tests {
             0,
         )
         .unwrap();
-        lock(&replay).train_vae_online(online.served_version(), 500);
+        let gate = online.gate(500);
+        lock(&replay).train_vae_online(online.served_version(), gate);
         // 30 transitions: the warm-up (20) and one epoch of 10, so version 1 is 1000 batches.
         for i in 0..3 {
             assert!(matches!(
@@ -444,8 +459,6 @@ mod tests {
             ));
         }
         // 1000 batches owed, 500 let through: actors wait for the VAE as the reference's loop does.
-        let stats = online.stats(&replay);
-        lock(&replay).set_vae_stats(stats);
         let admission = lock(&replay).admission();
         assert!(
             !admission.admitted && admission.reason.contains("1000 batches behind"),
@@ -465,8 +478,6 @@ mod tests {
         assert_eq!(online.served_version(), 1);
         // Nothing more is owed until the next epoch.
         assert!(!online.step(&replay, &mut |_: &Weights| {}).unwrap());
-        let stats = online.stats(&replay);
-        lock(&replay).set_vae_stats(stats);
         assert!(lock(&replay).admission().admitted);
 
         // Every stored episode's served latents are version 1's encoding of its frames, and a batch
@@ -525,7 +536,8 @@ mod tests {
         let schedule = VaeSchedule::CustomSchedule;
         let mut online =
             OnlineTraining::start(&phase1, dir.path(), &config, schedule, 1_000_000, 0).unwrap();
-        lock(&replay).train_vae_online(online.served_version(), u64::MAX);
+        let gate = online.gate(u64::MAX);
+        lock(&replay).train_vae_online(online.served_version(), gate);
         // Encoded by a version this server does not serve (an actor that kept one a crash lost).
         for i in 0..3 {
             let mut e = episode(i, 10);

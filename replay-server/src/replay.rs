@@ -54,8 +54,32 @@ pub struct Replay {
     /// otherwise only the phase-1 VAE's, version 0), and the online VAE thread's latest numbers.
     online_vae: bool,
     vae_stats: Option<OnlineVaeStats>,
-    /// Inserts wait while the online VAE owes more batches than this.
-    max_vae_behind: u64,
+    /// Inserts wait while the online VAE is too far behind its schedule.
+    vae_gate: Option<VaeGate>,
+}
+
+/// What the schedule owes the online VAE at a count of inserted env steps, against what it trained:
+/// counted here at each admission, so no actor runs ahead while the VAE thread's numbers lag.
+#[derive(Debug, Clone)]
+pub struct VaeGate {
+    pub schedule: wsc_config::vae::VaeSchedule,
+    pub warmup_env_steps: u64,
+    pub epoch_env_steps: u64,
+    pub max_behind: u64,
+    pub trained: u64,
+}
+
+impl VaeGate {
+    pub fn owed(&self, inserted: u64) -> u64 {
+        let epochs = wsc_config::vae::epochs_completed(
+            inserted,
+            self.warmup_env_steps,
+            self.epoch_env_steps,
+        );
+        self.schedule
+            .batches_through(epochs)
+            .saturating_sub(self.trained)
+    }
 }
 
 /// Actors tracked at once; beyond it, the one seen least recently is forgotten (an id that floods
@@ -90,17 +114,17 @@ impl Replay {
             latent_dim: None,
             online_vae: false,
             vae_stats: None,
-            max_vae_behind: u64::MAX,
+            vae_gate: None,
             config,
         })
     }
 
     /// The VAE trains online and version `served` is the one batches are encoded with: call before
     /// [`Replay::restore`], so restored episodes of other versions are re-encoded. Inserts wait while
-    /// the VAE owes more than `max_behind` batches.
-    pub fn train_vae_online(&mut self, served: u64, max_behind: u64) {
+    /// the VAE owes more than `gate.max_behind` batches.
+    pub fn train_vae_online(&mut self, served: u64, gate: VaeGate) {
         self.online_vae = true;
-        self.max_vae_behind = max_behind;
+        self.vae_gate = Some(gate);
         self.store = EpisodeStore::at_version(self.config.capacity, served);
     }
 
@@ -114,6 +138,13 @@ impl Replay {
 
     pub(crate) fn set_vae_stats(&mut self, stats: OnlineVaeStats) {
         self.vae_stats = Some(stats);
+    }
+
+    /// The online VAE has trained `batches` in all; `stopped`: it trains no more (nothing is owed).
+    pub(crate) fn set_vae_trained(&mut self, batches: u64, stopped: bool) {
+        if let Some(gate) = &mut self.vae_gate {
+            gate.trained = if stopped { u64::MAX } else { batches };
+        }
     }
 
     pub fn counters(&self) -> Counters {
@@ -275,17 +306,18 @@ impl Replay {
     }
 
     pub fn admission(&self) -> Admission {
-        if let Some(v) = self
-            .vae_stats
-            .filter(|v| v.owed_batches > self.max_vae_behind)
-        {
-            return Admission {
-                admitted: false,
-                reason: format!(
-                    "the online VAE is {} batches behind its schedule (at most {} are let through)",
-                    v.owed_batches, self.max_vae_behind
-                ),
-            };
+        if let Some(gate) = &self.vae_gate {
+            let owed = gate.owed(self.counters.inserted_transitions);
+            if owed > gate.max_behind {
+                return Admission {
+                    admitted: false,
+                    reason: format!(
+                        "the online VAE is {owed} batches behind its schedule (at most {} are let \
+                         through)",
+                        gate.max_behind
+                    ),
+                };
+            }
         }
         match self.limiter.may_insert(self.task.horizon() as u64) {
             Ok(()) => Admission {

@@ -94,7 +94,8 @@ pub fn serve(options: &ReplayOptions, shutdown: &Shutdown) -> anyhow::Result<()>
                     );
                 }
             }
-            replay.train_vae_online(training.served_version(), vae.config.max_behind_batches);
+            let gate = training.gate(vae.config.max_behind_batches);
+            replay.train_vae_online(training.served_version(), gate);
             Some(training)
         }
         None => None,
