@@ -182,12 +182,14 @@ struct Totals {
     eval: EvalTotals,
     last_eval_final_distance: Option<f32>,
     recent_latent_distance: VecDeque<f32>,
-    bad_weights: u64,
+    bad_messages: u64,
     /// When a refusal of weights was last logged (a mismatched actor is refused every broadcast).
     refusal_logged: Option<Instant>,
     weights_updates: u64,
     /// VAE versions installed from the replay server.
     vae_updates: u64,
+    /// Exploration episodes whose goal the replay drew (Skew-Fit on Pickup and Door).
+    replay_goals: u64,
 }
 
 /// How often a run of refused weights repeats its warning.
@@ -203,7 +205,7 @@ fn install(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, BadAnswer>
                     tracing::debug!(version, "installed policy weights");
                 }
                 Err(e) => {
-                    totals.bad_weights += 1;
+                    totals.bad_messages += 1;
                     if totals
                         .refusal_logged
                         .is_none_or(|t| t.elapsed() >= REFUSAL_LOG_EVERY)
@@ -213,7 +215,7 @@ fn install(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, BadAnswer>
                             "refused policy weights version {version} ({} refused so far): {e} \
                              (this actor runs method {} with its [sac]; the learner's must be the \
                              same)",
-                            totals.bad_weights,
+                            totals.bad_messages,
                             agent.method()
                         );
                     }
@@ -222,7 +224,7 @@ fn install(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, BadAnswer>
         }
         Ok(_) => {}
         Err(e) => {
-            totals.bad_weights += 1;
+            totals.bad_messages += 1;
             tracing::warn!("dropped a bad weights message: {e}");
         }
     }
@@ -241,13 +243,13 @@ fn install_vae(agent: &mut Agent, totals: &mut Totals, w: Result<Weights, BadAns
                 true
             }
             Err(e) => {
-                totals.bad_weights += 1;
+                totals.bad_messages += 1;
                 tracing::warn!("dropped VAE weights: {e}");
                 totals.vae_updates > 0
             }
         },
         Err(e) => {
-            totals.bad_weights += 1;
+            totals.bad_messages += 1;
             tracing::warn!("dropped a bad VAE weights message: {e}");
             totals.vae_updates > 0
         }
@@ -359,8 +361,11 @@ fn serve_on(
             }
             weights_wait.reset();
         }
-        match ask::<Admission>(session, &topics.admit(), None, timeout) {
-            Answer::Reply(a) if a.admitted => admission_wait.reset(),
+        let replay_goal = match ask::<Admission>(session, &topics.admit(), None, timeout) {
+            Answer::Reply(a) if a.admitted => {
+                admission_wait.reset();
+                a.replay_goal
+            }
             Answer::Reply(a) => {
                 admission_wait.tick(&a.reason);
                 shutdown.sleep(Duration::from_millis(100));
@@ -375,13 +380,28 @@ fn serve_on(
                 admission_wait.tick("no replay server answers");
                 continue;
             }
-        }
+        };
+        // A goal of another size than the policy's is the replay's mistake or a forgery: counted,
+        // and the prior stands in.
+        let replay_goal = replay_goal.filter(|g| {
+            let fits = g.len() == agent.goal_dim();
+            if !fits {
+                totals.bad_messages += 1;
+            }
+            fits
+        });
 
         let seed = episode_seed(config.seed, &options.id, epoch, index);
         let mut rng = choice_rng(seed);
         let image_goal =
             exploration_images.filter(|_| rng.gen::<f64>() < config.image_goal_fraction);
-        let goal = if let Some(images) = image_goal {
+        let goal = if let Some(latent) = replay_goal {
+            totals.replay_goals += 1;
+            Goal {
+                latent,
+                factors: None,
+            }
+        } else if let Some(images) = image_goal {
             let i = rng.gen_range(0..images.len() / wsc_proto::messages::IMAGE_BYTES);
             Goal {
                 latent: encoded_goal(agent, images, i),
@@ -480,11 +500,12 @@ fn actor_stats(t: &Totals, agent: &Agent, epoch: u32, started: Instant) -> RoleS
         env_steps_per_s: t.env_steps as f64 / elapsed,
         policy_version: agent.policy_version(),
         weights_updates: t.weights_updates,
-        bad_messages: t.bad_weights,
+        bad_messages: t.bad_messages,
         eval: t.eval,
         last_eval_final_distance: t.last_eval_final_distance.map(f64::from),
         latent_distance_final: (!recent.is_empty())
             .then(|| f64::from(recent.iter().sum::<f32>()) / recent.len() as f64),
         vae_version: agent.vae_version(),
+        replay_goals: t.replay_goals,
     })
 }

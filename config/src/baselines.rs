@@ -102,6 +102,14 @@ pub struct SkewFitConfig {
     /// Latent draws per image in the density estimate (the paper's 10, rlkit's
     /// `num_latents_to_sample`).
     pub density_samples: u32,
+    /// Stored transitions whose next images are scored with each VAE version; the skewed
+    /// distribution is over them and every transition stored since. rlkit scores the whole replay at
+    /// each refresh, on a GPU; on two CPU cores a 10-draw score of 10^5 images takes minutes, longer
+    /// than a version lasts, so a uniform subset of this size stands in for the rest
+    /// (`docs/skewfit.md`). 0 scores every stored transition.
+    pub density_pool: u64,
+    /// Where exploration goals and the relabelling's prior goals come from.
+    pub goals: SkewGoals,
 }
 
 impl Default for SkewFitConfig {
@@ -111,6 +119,34 @@ impl Default for SkewFitConfig {
             power: None,
             skew_start_epoch: 10,
             density_samples: 10,
+            density_pool: 10_000,
+            goals: SkewGoals::Auto,
+        }
+    }
+}
+
+/// Skew-Fit's goal distribution, `[skewfit] goals`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SkewGoals {
+    /// rlkit's per family: the prior on Push (`sawyer_push.py`'s `vae_prior` goals, from the VAE
+    /// trained on skewed images), replay images on Pickup and Door (their `custom_goal_sampler`,
+    /// which draws from the skewed replay).
+    #[default]
+    Auto,
+    /// N(0, I), the VAE prior.
+    Prior,
+    /// Latents of replay images drawn from the skewed distribution (the Skew-Fit paper's p_skew).
+    Replay,
+}
+
+impl SkewGoals {
+    /// Whether goals are drawn from the replay for a task of `family`.
+    pub fn from_replay(self, family: SceneFamily) -> bool {
+        match self {
+            Self::Auto => family != SceneFamily::Push,
+            Self::Prior => false,
+            Self::Replay => true,
         }
     }
 }
@@ -168,6 +204,10 @@ pub enum InvalidBaseline {
     Power(f64),
     #[error("skewfit.density_samples must be at least 1")]
     NoDensitySamples,
+    #[error(
+        "method skewfit trains its VAE on skewed replay images, so it needs [vae] online = true"
+    )]
+    SkewWithoutOnlineVae,
 }
 
 impl VaeGoalsConfig {
@@ -211,6 +251,11 @@ mod tests {
         assert_eq!(skewfit.power(SceneFamily::Push), -1.0);
         assert_eq!(skewfit.power(SceneFamily::Pickup), -1.0);
         assert_eq!(skewfit.power(SceneFamily::Door), -0.5);
+        assert!(!skewfit.goals.from_replay(SceneFamily::Push));
+        assert!(skewfit.goals.from_replay(SceneFamily::Pickup));
+        assert!(skewfit.goals.from_replay(SceneFamily::Door));
+        assert!(SkewGoals::Replay.from_replay(SceneFamily::Push));
+        assert!(!SkewGoals::Prior.from_replay(SceneFamily::Door));
         let set = SkewFitConfig {
             vae: VaeSettings {
                 latents: Some(8),

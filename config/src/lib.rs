@@ -133,6 +133,9 @@ impl RunConfig {
         config.her.validate("her")?;
         config.rig.validate("rig")?;
         config.skewfit.validate()?;
+        if config.method == Method::SkewFit && !config.vae.online {
+            return Err(baselines::InvalidBaseline::SkewWithoutOnlineVae.into());
+        }
         Ok(config)
     }
 
@@ -200,11 +203,8 @@ mod tests {
     #[test]
     fn methods_and_settings_no_process_can_train_with_are_refused() {
         let dir = tempfile::tempdir().unwrap();
-        let err = refused(&dir, "method = \"skewfit\"\n");
-        assert!(
-            err.contains("skewfit is not implemented") && err.contains("wsc, her, rig"),
-            "{err}"
-        );
+        let err = refused(&dir, "method = \"skewfit\"\n[vae]\nonline = false\n");
+        assert!(err.contains("online = true"), "{err}");
         let err = refused(&dir, "method = \"rgi\"\n");
         assert!(err.contains("rgi"), "{err}");
         // The same names on command lines.
@@ -215,6 +215,8 @@ mod tests {
         assert!(err.contains("tau") && err.contains("[sac]"), "{err}");
         let err = refused(&dir, "[learner]\nbatch_size = 0\n");
         assert!(err.contains("batch_size"), "{err}");
+        let err = refused(&dir, "[skewfit]\ngoals = \"buffer\"\n");
+        assert!(err.contains("buffer") && err.contains("replay"), "{err}");
         let err = refused(&dir, "[skewfit]\npower = -2\n");
         assert!(err.contains("skewfit.power"), "{err}");
         let err = refused(&dir, "[rig.vae]\nlikelihood = \"normal\"\n");

@@ -139,13 +139,6 @@ impl OnlineVae {
         })
     }
 
-    /// rlkit's estimate of log p(x) per image ([`Vae::log_density`]), for Skew-Fit's weights.
-    pub fn log_densities(&self, images: &[u8], samples: i64) -> Result<Vec<f64>, OnlineVaeError> {
-        let x = image_tensor(images)?;
-        let log_px = crate::compute::in_batches(&x, |chunk| self.vae.log_density(chunk, samples));
-        Ok(Vec::<f64>::try_from(log_px.to_kind(Kind::Double))?)
-    }
-
     /// Writes the weights, the optimiser and the counters into `dir` (which must exist):
     /// `vae.safetensors` and `vae.adam.safetensors`, the counters as tensors in the latter.
     pub fn save(&self, dir: &Path) -> Result<(), OnlineVaeError> {
@@ -221,6 +214,13 @@ impl FrozenVae {
     /// Encoder means of `images`, `N x latents` row-major.
     pub fn encode(&self, images: &[u8]) -> Result<Vec<f32>, OnlineVaeError> {
         encode_with(&self.vae, images)
+    }
+
+    /// rlkit's estimate of log p(x) per image ([`Vae::log_density`]), for Skew-Fit's weights.
+    pub fn log_densities(&self, images: &[u8], samples: i64) -> Result<Vec<f64>, OnlineVaeError> {
+        let x = image_tensor(images)?;
+        let log_px = crate::compute::in_batches(&x, |chunk| self.vae.log_density(chunk, samples));
+        Ok(Vec::<f64>::try_from(log_px.to_kind(Kind::Double))?)
     }
 
     /// These weights as a message for the actors (network [`Weights::VAE`]).
@@ -353,6 +353,14 @@ mod tests {
         let empty = tempfile::tempdir().unwrap();
         let err = online.load(empty.path()).unwrap_err().to_string();
         assert!(err.contains(WEIGHTS_FILE), "{err}");
-        assert_eq!(online.log_densities(&squares(3), 2).unwrap().len(), 3);
+        assert_eq!(
+            online
+                .frozen()
+                .unwrap()
+                .log_densities(&squares(3), 2)
+                .unwrap()
+                .len(),
+            3
+        );
     }
 }

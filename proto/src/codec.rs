@@ -10,7 +10,7 @@ use bincode::Options;
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Bumped whenever any message type changes shape. Receivers refuse other versions outright.
-pub const PROTOCOL_VERSION: u16 = 6;
+pub const PROTOCOL_VERSION: u16 = 7;
 
 /// The first bytes of every wsc binary message.
 pub const MAGIC: [u8; 4] = *b"WSC\x01";

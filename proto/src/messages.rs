@@ -307,11 +307,33 @@ pub struct Admission {
     pub admitted: bool,
     /// Why not, when not admitted.
     pub reason: String,
+    /// The episode's exploration goal, where the run draws them from the replay (Skew-Fit on Pickup
+    /// and Door): the latent of a stored image, at the VAE version the replay serves.
+    pub replay_goal: Option<Vec<f32>>,
+}
+
+impl Admission {
+    /// The longest goal an admission carries (the VAE latent sizes are 4 to 256).
+    pub const MAX_GOAL: usize = 1024;
 }
 
 impl WireMessage for Admission {
     const KIND: MessageKind = MessageKind::Admission;
-    const MAX_BODY_BYTES: u64 = 4096;
+    const MAX_BODY_BYTES: u64 = 8192;
+
+    fn validate(&self) -> Result<(), Invalid> {
+        let Some(goal) = &self.replay_goal else {
+            return Ok(());
+        };
+        if goal.len() > Self::MAX_GOAL {
+            return Err(Invalid::Length {
+                what: "replay_goal".into(),
+                got: goal.len(),
+                expected: Self::MAX_GOAL,
+            });
+        }
+        check_bounded("replay_goal", goal, MAX_MAGNITUDE)
+    }
 }
 
 /// One named tensor, row-major.

@@ -13,7 +13,7 @@ use crate::topics::Role;
 use crate::DecodeError;
 
 /// The version of the stats records' schema.
-pub const STATS_SCHEMA_VERSION: u16 = 3;
+pub const STATS_SCHEMA_VERSION: u16 = 4;
 
 /// One stats sample from one process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -66,6 +66,8 @@ pub struct ActorStats {
     pub latent_distance_final: Option<f64>,
     /// The observation VAE version encoding its frames (0: the phase-1 VAE).
     pub vae_version: u64,
+    /// Exploration episodes whose goal came with the replay's admission (Skew-Fit's replay goals).
+    pub replay_goals: u64,
 }
 
 /// Cumulative evaluation results of one actor epoch: the learner differences successive totals, so a lost
@@ -133,6 +135,35 @@ pub struct OnlineVaeStats {
     /// Frames the replay's VAE thread has encoded in all, and its rate over the last re-encoding.
     pub encoded_frames: u64,
     pub encode_frames_per_s: Option<f64>,
+    /// Skew-Fit's distribution over replay images; `None` for the other methods and before the
+    /// skew starts.
+    pub skew: Option<SkewStats>,
+}
+
+/// Skew-Fit's p(x)^alpha distribution over the scored replay transitions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SkewStats {
+    pub alpha: f64,
+    /// The VAE version that scored the pool's subset of the store.
+    pub pool_version: u64,
+    pub pool_transitions: u64,
+    /// Entropy in nats, and over log(pool_transitions): 1 is uniform over the pool.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub entropy: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub normalized_entropy: f64,
+    /// The largest single transition's probability.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub max_probability: f64,
+    /// The range of the log-density estimates (nats).
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub log_density_min: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub log_density_max: f64,
+    /// Scores that came out non-finite and were left out.
+    pub dropped_scores: u64,
+    /// Images scored per second, over the last pool.
+    pub score_frames_per_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -61,8 +61,23 @@ fn every_message_type_round_trips() {
     let a = Admission {
         admitted: false,
         reason: "inserts are 600 ahead".into(),
+        replay_goal: None,
     };
     assert_eq!(Admission::decode(&a.encode()).unwrap(), a);
+    let with_goal = Admission {
+        admitted: true,
+        reason: String::new(),
+        replay_goal: Some(vec![0.25, -3.0, 1.5]),
+    };
+    assert_eq!(Admission::decode(&with_goal.encode()).unwrap(), with_goal);
+    // A goal that is not finite, or too long, is refused at decoding.
+    for goal in [vec![f32::NAN], vec![0.0; Admission::MAX_GOAL + 1]] {
+        let bad = Admission {
+            replay_goal: Some(goal),
+            ..with_goal.clone()
+        };
+        assert!(Admission::decode(&bad.encode()).is_err());
+    }
 }
 
 #[test]

@@ -48,6 +48,7 @@ fn seeds() -> Vec<Vec<u8>> {
         Admission {
             admitted: false,
             reason: "limiter".into(),
+            replay_goal: Some(vec![0.5, -1.0]),
         }
         .encode(),
         Weights {

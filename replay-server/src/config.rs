@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use wsc_config::baselines::SkewFitConfig;
 use wsc_config::replay::ReplayConfig;
 use wsc_config::vae::OnlineVaeConfig;
 use wsc_node::method::Method;
@@ -36,4 +37,6 @@ pub struct OnlineVaeOptions {
     /// to do.
     pub pretrained: Option<PathBuf>,
     pub config: OnlineVaeConfig,
+    /// The skew, read when the method is Skew-Fit.
+    pub skewfit: SkewFitConfig,
 }

@@ -61,6 +61,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let online_vae = run.vae.online.then(|| OnlineVaeOptions {
         pretrained: args.vae,
         config: run.vae.clone(),
+        skewfit: run.skewfit.clone(),
     });
     let options = ReplayOptions {
         run: args.run,

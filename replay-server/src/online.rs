@@ -7,7 +7,10 @@
 //!    version), then, while a new version is being filled in, every episode at that version;
 //! 2. serve the new version once every episode has it ([`crate::store::EpisodeStore::try_swap`]),
 //!    broadcast its weights to the actors and checkpoint it;
-//! 3. train the batches the schedule owes (rlkit's `custom_schedule` / `custom_schedule_2`, counted in
+//! 3. for Skew-Fit, once its skew has started: score a subset of the store with the served version
+//!    (log p(x) of each next image), and then every transition stored since, into the pool its
+//!    training images and replay goals are drawn from ([`crate::skew_pool`]);
+//! 4. train the batches the schedule owes (rlkit's `custom_schedule` / `custom_schedule_2`, counted in
 //!    epochs of inserted env steps after the warm-up), in short chunks so new episodes are encoded
 //!    between them; when nothing more is owed the round ends and its weights become the next version.
 //!
@@ -24,10 +27,12 @@ use wsc_config::vae::{epochs_completed, OnlineVaeConfig, VaeSchedule};
 use wsc_models::online_vae::{FrozenVae, OnlineVae, OnlineVaeError};
 use wsc_node::shutdown::Shutdown;
 use wsc_proto::messages::Weights;
+use wsc_proto::messages::IMAGE_BYTES;
 use wsc_proto::stats::{OnlineVaeStats, VaeRound};
 
 use crate::replay::Replay;
 use crate::service::lock;
+use crate::skew_pool::SkewPool;
 
 /// Where the online VAE's checkpoint lives in the replay's state folder. It is a VAE folder like
 /// `wsc vae`'s (so `wsc eval` and actors load it as such) plus the optimiser and the counters.
@@ -42,6 +47,8 @@ pub enum OnlineError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error("Skew-Fit's pool: {0}")]
+    Skew(#[from] crate::skew::SkewError),
     #[error("the store asks for latents of VAE version {asked}, but this thread holds {served} (served) and {trained} (trained)")]
     Version {
         asked: u64,
@@ -52,7 +59,41 @@ pub enum OnlineError {
 
 /// Training batches between looks at the store for new episodes to encode.
 const CHUNK: u64 = 10;
+/// Images scored between looks at the store.
+const SCORE_CHUNK: usize = 256;
 const IDLE: Duration = Duration::from_millis(200);
+/// How often the thread refreshes its numbers in the replay's stats.
+const STATS_EVERY: Duration = Duration::from_secs(1);
+
+/// Skew-Fit's weighting of the replay images (`[skewfit]`, with the family's power resolved).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SkewSettings {
+    pub alpha: f64,
+    /// Images are weighted once more than this many epochs are done (rlkit's `start_skew_epoch`).
+    pub start_epoch: u64,
+    /// Latent draws per image in the density estimate.
+    pub samples: u32,
+    /// Stored transitions scored with each version; 0: all of them.
+    pub pool: u64,
+}
+
+/// The scoring half of the thread, for Skew-Fit.
+struct Scoring {
+    settings: SkewSettings,
+    /// The pool being scored with the served version, to replace the replay's when whole.
+    pending: Option<PendingPool>,
+    /// Images and seconds of scoring since the last pool was installed, and the rate then.
+    work: (u64, f64),
+    frames_per_s: Option<f64>,
+}
+
+struct PendingPool {
+    version: u64,
+    /// Sorted running indices, and the scores of the first ones (`None`: evicted before scored).
+    transitions: Vec<u64>,
+    scores: Vec<Option<f64>>,
+    scored_until: u64,
+}
 
 pub struct OnlineTraining {
     trainer: OnlineVae,
@@ -73,6 +114,7 @@ pub struct OnlineTraining {
     encode_frames_per_s: Option<f64>,
     /// Set when training failed (a diverged loss): the last good version stays served.
     stopped: bool,
+    skew: Option<Scoring>,
 }
 
 #[derive(Debug, Default)]
@@ -133,6 +175,7 @@ impl OnlineTraining {
             reencode: (0, 0.0),
             encode_frames_per_s: None,
             stopped: false,
+            skew: None,
         };
         if restored.is_none() {
             // Version 0 on disk from the start, so evaluation always finds the VAE the run serves.
@@ -147,6 +190,16 @@ impl OnlineTraining {
             "training the observation VAE online"
         );
         Ok(training)
+    }
+
+    /// Weights the replay images as Skew-Fit does once its skew starts.
+    pub fn skew_images(&mut self, settings: SkewSettings) {
+        self.skew = Some(Scoring {
+            settings,
+            pending: None,
+            work: (0, 0.0),
+            frames_per_s: None,
+        });
     }
 
     pub fn served_version(&self) -> u64 {
@@ -186,12 +239,12 @@ impl OnlineTraining {
             Err(e) => tracing::warn!("could not publish the served VAE: {e}"),
         }
         let mut errors = wsc_node::log_limit::LogLimit::new("online VAE errors");
+        let mut stats_at = Instant::now();
         while !shutdown.requested() {
+            let mut idle = false;
             match self.step(replay, &mut publish) {
                 Ok(true) => {}
-                Ok(false) => {
-                    shutdown.sleep(IDLE);
-                }
+                Ok(false) => idle = true,
                 Err(e) => {
                     // Training stops; encoding for the served version goes on, so no stored
                     // episode is left unsampled.
@@ -200,14 +253,20 @@ impl OnlineTraining {
                         self.served.version()
                     ));
                     self.stopped = true;
-                    shutdown.sleep(IDLE);
+                    idle = true;
                 }
             }
-            // Computed before the lock is taken: `stats` takes it itself.
-            let stats = self.stats(replay);
-            let mut r = lock(replay);
-            r.set_vae_stats(stats);
-            r.set_vae_trained(self.trainer.batches(), self.stopped);
+            if idle || stats_at.elapsed() >= STATS_EVERY {
+                stats_at = Instant::now();
+                // Computed before the lock is taken: `stats` takes it itself.
+                let stats = self.stats(replay);
+                let mut r = lock(replay);
+                r.set_vae_stats(stats);
+                r.set_vae_trained(self.trainer.batches(), self.stopped);
+            }
+            if idle {
+                shutdown.sleep(IDLE);
+            }
         }
     }
 
@@ -257,6 +316,9 @@ impl OnlineTraining {
             );
             return Ok(true);
         }
+        if self.score(replay)? {
+            return Ok(true);
+        }
         if self.stopped {
             return Ok(false);
         }
@@ -274,10 +336,7 @@ impl OnlineTraining {
             }
         };
         for _ in 0..ends_at.saturating_sub(self.trainer.batches()).min(CHUNK) {
-            let frames = {
-                let r = lock(replay);
-                r.store().random_frames(self.batch_size, &mut self.rng)
-            };
+            let frames = lock(replay).vae_training_frames(self.batch_size, &mut self.rng);
             let step = self.trainer.train_batch(&frames)?;
             self.round.batches += 1;
             self.round.loss += step.loss;
@@ -305,6 +364,147 @@ impl OnlineTraining {
                 kl = sums.kl / n,
                 "online VAE round done; re-encoding the store with it"
             );
+        }
+        Ok(true)
+    }
+
+    /// One chunk of Skew-Fit's scoring, once its skew has started: a new pool for a newly served
+    /// version, else the transitions stored since the pool was scored. `false` when there was none.
+    fn score(&mut self, replay: &Mutex<Replay>) -> Result<bool, OnlineError> {
+        let Some(scoring) = &mut self.skew else {
+            return Ok(false);
+        };
+        let settings = scoring.settings;
+        let (inserted, first, end, pool) = {
+            let r = lock(replay);
+            let pool = r.skew_pool().map(|p| (p.version(), p.scored_until()));
+            let store = r.store();
+            let c = r.counters();
+            (
+                c.inserted_transitions,
+                store.first_transition(),
+                store.end_transition(),
+                pool,
+            )
+        };
+        let epochs = epochs_completed(inserted, self.warmup_env_steps, self.epoch_env_steps);
+        if epochs <= settings.start_epoch || end == first {
+            return Ok(false);
+        }
+        let served = self.served.version();
+        if scoring
+            .pending
+            .as_ref()
+            .is_some_and(|p| p.version != served)
+        {
+            // A newer version came while scoring: its pool replaces this one.
+            scoring.pending = None;
+        }
+        if scoring.pending.is_none() && pool.is_none_or(|(version, _)| version != served) {
+            let stored = (end - first) as usize;
+            let size = match settings.pool {
+                0 => stored,
+                cap => stored.min(cap as usize),
+            };
+            let mut transitions: Vec<u64> = rand::seq::index::sample(&mut self.rng, stored, size)
+                .into_iter()
+                .map(|i| first + i as u64)
+                .collect();
+            transitions.sort_unstable();
+            scoring.pending = Some(PendingPool {
+                version: served,
+                scores: Vec::with_capacity(size),
+                transitions,
+                scored_until: end,
+            });
+        }
+        let started = Instant::now();
+        let (chunk, frames) = {
+            let r = lock(replay);
+            let store = r.store();
+            let chunk: Vec<u64> = match &scoring.pending {
+                Some(p) => p.transitions[p.scores.len()..]
+                    .iter()
+                    .take(SCORE_CHUNK)
+                    .copied()
+                    .collect(),
+                None => {
+                    let from = pool.map_or(first, |(_, until)| until).max(first);
+                    (from..end).take(SCORE_CHUNK).collect()
+                }
+            };
+            let mut frames = Vec::with_capacity(chunk.len() * IMAGE_BYTES);
+            let present: Vec<bool> = chunk
+                .iter()
+                .map(|&g| match store.next_frame(g) {
+                    Some(frame) => {
+                        frames.extend_from_slice(frame);
+                        true
+                    }
+                    None => false,
+                })
+                .collect();
+            (chunk.into_iter().zip(present).collect::<Vec<_>>(), frames)
+        };
+        if chunk.is_empty() {
+            return Ok(false);
+        }
+        let log_p = if frames.is_empty() {
+            Vec::new()
+        } else {
+            self.served
+                .log_densities(&frames, i64::from(settings.samples))?
+        };
+        scoring.work.0 += log_p.len() as u64;
+        scoring.work.1 += started.elapsed().as_secs_f64();
+        let mut scores = log_p.into_iter();
+        let scored: Vec<(u64, Option<f64>)> = chunk
+            .into_iter()
+            .map(|(g, present)| (g, if present { scores.next() } else { None }))
+            .collect();
+        let mut r = lock(replay);
+        match &mut scoring.pending {
+            Some(pending) => {
+                pending.scores.extend(scored.iter().map(|&(_, s)| s));
+                if pending.scores.len() == pending.transitions.len() {
+                    let pending = scoring.pending.take().expect("pending");
+                    let (transitions, scores): (Vec<u64>, Vec<f64>) = pending
+                        .transitions
+                        .into_iter()
+                        .zip(pending.scores)
+                        .filter_map(|(g, s)| Some((g, s?)))
+                        .unzip();
+                    let size = transitions.len();
+                    let pool = SkewPool::new(
+                        settings.alpha,
+                        pending.version,
+                        transitions,
+                        scores,
+                        pending.scored_until,
+                    )?;
+                    r.install_skew_pool(pool);
+                    if scoring.work.1 > 0.0 {
+                        scoring.frames_per_s = Some(scoring.work.0 as f64 / scoring.work.1);
+                    }
+                    scoring.work = (0, 0.0);
+                    tracing::info!(
+                        version = pending.version,
+                        transitions = size,
+                        frames_per_s = scoring.frames_per_s,
+                        "Skew-Fit's pool scored"
+                    );
+                }
+            }
+            None => {
+                let until = scored.last().map_or(end, |&(g, _)| g + 1);
+                let (transitions, scores): (Vec<u64>, Vec<f64>) = scored
+                    .into_iter()
+                    .filter_map(|(g, s)| Some((g, s?)))
+                    .unzip();
+                if let Some(pool) = r.skew_pool_mut() {
+                    pool.extend(&transitions, &scores, until);
+                }
+            }
         }
         Ok(true)
     }
@@ -337,6 +537,9 @@ impl OnlineTraining {
             reencode_remaining: r.store().reencode_remaining(),
             encoded_frames: self.encoded_frames,
             encode_frames_per_s: self.encode_frames_per_s,
+            skew: r
+                .skew_pool()
+                .and_then(|p| p.stats(self.skew.as_ref().and_then(|s| s.frames_per_s))),
         }
     }
 
@@ -379,6 +582,16 @@ fn readable(dir: &Path) -> Option<PathBuf> {
     whole.then(|| dir.to_path_buf())
 }
 
+/// The family as the baselines' settings tell them apart.
+pub fn scene_family(task: &wsc_tasks::Task) -> wsc_config::baselines::SceneFamily {
+    use wsc_config::baselines::SceneFamily;
+    match task.family {
+        wsc_tasks::Family::Push { .. } => SceneFamily::Push,
+        wsc_tasks::Family::Pickup => SceneFamily::Pickup,
+        wsc_tasks::Family::Door => SceneFamily::Door,
+    }
+}
+
 /// The reference's schedule for a task's scene family: Push `custom_schedule_2`, Pickup and Door
 /// `custom_schedule` (reference section 4.4).
 pub fn family_schedule(task: &wsc_tasks::Task) -> VaeSchedule {
@@ -395,7 +608,7 @@ mod tests {
     use wsc_config::replay::{LimiterConfig, ReplayConfig};
     use wsc_models::vae::VaeConfig;
     use wsc_node::method::Method;
-    use wsc_proto::messages::{SampleKind, SampleReply, SampleRequest, IMAGE_BYTES};
+    use wsc_proto::messages::{SampleKind, SampleReply, SampleRequest};
 
     /// A phase-1 VAE of 3 latents (the test episodes' size), barely trained.
     fn pretrained(dir: &Path) {
@@ -524,6 +737,78 @@ mod tests {
         );
         // And the checkpoint is a VAE folder `wsc eval` loads.
         wsc_models::vae::load(&state.join(DIR_NAME)).unwrap();
+    }
+
+    #[test]
+    fn skewfit_scores_a_pool_with_the_served_version_then_each_new_transition() {
+        let dir = tempfile::tempdir().unwrap();
+        let phase1 = dir.path().join("phase1");
+        pretrained(&phase1);
+        let config = OnlineVaeConfig {
+            epoch_env_steps: 10,
+            batch_size: 4,
+            ..Default::default()
+        };
+        let replay = replay();
+        let mut online = OnlineTraining::start(
+            &phase1,
+            dir.path(),
+            &config,
+            VaeSchedule::CustomSchedule2,
+            20,
+            0,
+        )
+        .unwrap();
+        online.skew_images(SkewSettings {
+            alpha: -1.0,
+            start_epoch: 0,
+            samples: 2,
+            pool: 20,
+        });
+        lock(&replay).train_vae_online(online.served_version(), online.gate(u64::MAX));
+        // The warm-up (20) and one epoch (10): the skew starts, and version 1 is 1000 batches.
+        for i in 0..3 {
+            lock(&replay).insert(episode(i, 10));
+        }
+        let mut published = Vec::new();
+        for _ in 0..400 {
+            online
+                .step(&replay, &mut |w: &Weights| published.push(w.version))
+                .unwrap();
+            let r = lock(&replay);
+            if r.skew_pool().is_some_and(|p| p.version() == 1) {
+                break;
+            }
+        }
+        let (len, version, until) = {
+            let r = lock(&replay);
+            let pool = r.skew_pool().expect("a pool once the skew started");
+            (pool.len(), pool.version(), pool.scored_until())
+        };
+        assert_eq!(
+            (len, version, until),
+            (20, 1, 30),
+            "a subset of 20 of 30, by version 1"
+        );
+        assert_eq!(published, [1]);
+        // A new episode's transitions are scored on arrival, by the served version.
+        lock(&replay).insert(episode(3, 10));
+        for _ in 0..5 {
+            online.step(&replay, &mut |_: &Weights| {}).unwrap();
+        }
+        let mut r = lock(&replay);
+        let pool = r.skew_pool_mut().unwrap();
+        assert_eq!((pool.len(), pool.scored_until()), (30, 40));
+        pool.refresh(0);
+        let stats = pool.stats(Some(1.0)).unwrap();
+        assert!(stats.normalized_entropy > 0.0 && stats.normalized_entropy <= 1.0 + 1e-12);
+        assert!(stats.log_density_min.is_finite() && stats.log_density_max.is_finite());
+        assert_eq!(stats.dropped_scores, 0);
+        // The VAE's training images now come from the pool.
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        assert_eq!(r.vae_training_frames(16, &mut rng).len(), 16 * IMAGE_BYTES);
+        drop(r);
+        assert!(online.stats(&replay).skew.is_some());
     }
 
     #[test]

@@ -3,7 +3,9 @@
 //! * with probability `rollout_goal_fraction`, the goal it was collected with;
 //! * with probability `prior_goal_fraction`, a fresh goal from the method's prior: for WSC
 //!   Uniform(z_min, z_max) on I, which is `[0, 1]^|I|` in the normalised goal space (the paper's
-//!   p(Z_I)); for HER and RIG the VAE prior N(0, I);
+//!   p(Z_I)); for HER and RIG the VAE prior N(0, I); for Skew-Fit N(0, I) on Push and, on Pickup and
+//!   Door, the latent of a replay image drawn from the skewed distribution (uniformly before the skew
+//!   starts);
 //! * otherwise a future achieved goal of the same episode: `e_I(s_k)` (RIG: the VAE mean) with k
 //!   uniform in `t+1..=T` (rlkit draws among the next-observations from t to the end, which is the
 //!   same set).
@@ -18,6 +20,7 @@ use wsc_node::method::{self, Method};
 use wsc_proto::messages::{TransitionBatch, IMAGE_BYTES};
 use wsc_tasks::Task;
 
+use crate::skew_pool::SkewPool;
 use crate::store::{EpisodeStore, Located};
 
 /// Where a relabelled goal came from (counted in stats and checked by tests).
@@ -58,6 +61,8 @@ pub struct Relabeller {
     method: Method,
     rollout: f32,
     prior: f32,
+    /// Prior goals are latents of replay images instead of draws from the method's prior.
+    prior_from_replay: bool,
 }
 
 impl Relabeller {
@@ -82,7 +87,14 @@ impl Relabeller {
             method,
             rollout,
             prior,
+            prior_from_replay: false,
         })
+    }
+
+    /// Prior goals become next-observation latents of stored transitions: drawn from `skew` when
+    /// [`Relabeller::sample`] gets one, uniformly otherwise.
+    pub fn take_prior_goals_from_replay(&mut self) {
+        self.prior_from_replay = true;
     }
 
     /// The future-goal fraction is what the other two leave.
@@ -105,11 +117,39 @@ impl Relabeller {
         }
     }
 
-    /// Draws `batch` transitions uniformly from `store` (which must not be empty) and relabels them.
-    /// `counts` accumulates how many goals came from each source.
+    /// Whether prior goals (and the actors' exploration goals) come from the replay.
+    pub fn goals_from_replay(&self) -> bool {
+        self.prior_from_replay
+    }
+
+    /// The achieved goal of a stored next observation drawn from `skew` (uniformly without one): the
+    /// image the transition reached, as the served VAE encodes it. `store` must not be empty.
+    pub fn replay_goal<'a>(
+        &self,
+        store: &'a EpisodeStore,
+        skew: Option<&SkewPool>,
+        rng: &mut impl Rng,
+    ) -> &'a [f32] {
+        let at = skew
+            .and_then(|pool| skewed_draw(pool, store, rng))
+            .and_then(|k| store.locate_running(k))
+            .unwrap_or_else(|| ready(store, store.transitions(), rng));
+        let g = at.episode.goal_dim as usize;
+        let achieved = if self.method.goals_in_vae_space() {
+            at.latents
+        } else {
+            &at.episode.achieved[..]
+        };
+        &achieved[(at.step + 1) * g..(at.step + 2) * g]
+    }
+
+    /// Draws `batch` transitions uniformly from `store` (which must not be empty) and relabels them;
+    /// replay goals come from `skew` (refreshed) when there is one. `counts` accumulates how many
+    /// goals came from each source.
     pub fn sample(
         &self,
         store: &EpisodeStore,
+        skew: Option<&SkewPool>,
         batch: u32,
         with_images: bool,
         rng: &mut impl Rng,
@@ -156,6 +196,10 @@ impl Relabeller {
             let goal_start = out.goals.len();
             match source {
                 GoalSource::Rollout => out.goals.extend_from_slice(&e.goal),
+                GoalSource::Prior if self.prior_from_replay => {
+                    out.goals
+                        .extend_from_slice(self.replay_goal(store, skew, rng));
+                }
                 GoalSource::Prior => {
                     method::extend_with_prior_goal(self.method, g, rng, &mut out.goals)
                 }
@@ -206,6 +250,18 @@ fn ready<'a>(store: &'a EpisodeStore, total: u64, rng: &mut impl Rng) -> Located
 
 const MAX_DRAWS: usize = 64;
 
+/// A running index drawn from `pool` that is still stored with its served latents; `None` after
+/// [`MAX_DRAWS`] misses (the pool's transitions evicted since its refresh, or not yet encoded).
+pub(crate) fn skewed_draw(
+    pool: &SkewPool,
+    store: &EpisodeStore,
+    rng: &mut impl Rng,
+) -> Option<u64> {
+    (0..MAX_DRAWS)
+        .filter_map(|_| pool.sample(rng))
+        .find(|&k| store.locate_running(k).is_some())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -227,7 +283,7 @@ mod tests {
         }
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let mut counts = [0; 3];
-        let b = r.sample(&store, 4000, true, &mut rng, &mut counts);
+        let b = r.sample(&store, None, 4000, true, &mut rng, &mut counts);
         let mut seen = [0u64; 3];
         for i in 0..4000 {
             // Test episodes encode the step in the latents and images: next = this + 1.
@@ -286,7 +342,11 @@ mod tests {
         let wsc = Relabeller::new(&RelabelConfig::default(), task, Method::Wsc).unwrap();
         assert_eq!(wsc.fractions().1, task.goal_fraction());
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        for (method, prior) in [(Method::Her, 0.0f32), (Method::Rig, 0.5)] {
+        for (method, prior) in [
+            (Method::Her, 0.0f32),
+            (Method::Rig, 0.5),
+            (Method::SkewFit, 0.5),
+        ] {
             let r = Relabeller::new(&RelabelConfig::default(), task, method).unwrap();
             let (rollout, p, future) = r.fractions();
             assert_eq!((rollout, p), (0.2, prior), "{method}");
@@ -297,7 +357,7 @@ mod tests {
             }
             let mut counts = [0u64; 3];
             let n = 4000;
-            let b = r.sample(&store, n, false, &mut rng, &mut counts);
+            let b = r.sample(&store, None, n, false, &mut rng, &mut counts);
             for (source, (&count, want)) in counts.iter().zip([rollout, p, future]).enumerate() {
                 let want = f64::from(want);
                 let sd = (f64::from(n) * want * (1.0 - want)).sqrt();
@@ -340,14 +400,100 @@ print(json.dumps([float(x) for x in -np.linalg.norm(z_next - goals, axis=1)]))
             store.insert(episode(i, 50)).unwrap();
         }
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let b = r.sample(&store, 2000, false, &mut rng, &mut [0; 3]);
+        let b = r.sample(&store, None, 2000, false, &mut rng, &mut [0; 3]);
         let n = b.goals.len() as f32;
         let mean = b.goals.iter().sum::<f32>() / n;
         let var = b.goals.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / n;
         // Uniform[0, 1] would give mean 0.5 and variance 1/12.
         assert!(mean.abs() < 0.05 && (var - 1.0).abs() < 0.1, "{mean} {var}");
-        let err = Relabeller::new(&config, task, Method::SkewFit).unwrap_err();
-        assert!(err.to_string().contains("not implemented"), "{err}");
+    }
+
+    #[test]
+    fn skewfit_replay_goals_follow_the_skewed_weights_and_rewards_agree_with_numpy() {
+        let task = Task::by_name("pickup").unwrap();
+        let config = RelabelConfig {
+            rollout_goal_fraction: 0.0,
+            prior_goal_fraction: Some(1.0),
+        };
+        let mut r = Relabeller::new(&config, task, Method::SkewFit).unwrap();
+        r.take_prior_goals_from_replay();
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut store = EpisodeStore::new(10_000);
+        for i in 0..4 {
+            store.insert(vae_episode(i, 10, &mut rng)).unwrap();
+        }
+        // Before there is a skewed pool, goals are stored next observations drawn uniformly.
+        let uniform = r.sample(&store, None, 200, false, &mut rng, &mut [0; 3]);
+        let next_latents = |k: u64| {
+            let at = store.locate(k).unwrap();
+            at.latents[(at.step + 1) * 3..(at.step + 2) * 3].to_vec()
+        };
+        let stored: Vec<Vec<f32>> = (0..40).map(next_latents).collect();
+        let which = |goal: &[f32]| stored.iter().position(|z| z[..] == goal[..]);
+        assert!(uniform.goals.chunks(3).all(|g| which(g).is_some()));
+
+        let log_density: Vec<f64> = (0..40).map(|_| rng.gen_range(-3.0..0.0)).collect();
+        let mut pool = SkewPool::new(-1.0, 0, (0..40).collect(), log_density.clone(), 40).unwrap();
+        pool.refresh(store.first_transition());
+        let n = 40_000u32;
+        let b = r.sample(&store, Some(&pool), n, false, &mut rng, &mut [0; 3]);
+        let mut counts = [0f64; 40];
+        for goal in b.goals.chunks(3) {
+            counts[which(goal).expect("a goal is a stored next observation")] += 1.0;
+        }
+        // rlkit's weights in NumPy, and the rewards from the batch alone.
+        let script = r#"
+import json, sys
+import numpy as np
+d = json.load(sys.stdin)
+lp = -1.0 * np.array(d["log_density"], dtype=np.float64)
+w = np.exp(lp - np.mean(lp))
+z_next = np.array(d["next"], dtype=np.float64).reshape(-1, 3)
+goals = np.array(d["goals"], dtype=np.float64).reshape(-1, 3)
+print(json.dumps({"p": [float(x) for x in w / np.sum(w)],
+                  "rewards": [float(x) for x in -np.linalg.norm(z_next - goals, axis=1)]}))
+"#;
+        let input = serde_json::json!({
+            "log_density": log_density,
+            "next": b.next_observation_latents,
+            "goals": b.goals,
+        });
+        let v = crate::numpy_check::run(script, &input);
+        let p = crate::numpy_check::floats(&v["p"]);
+        // Total variation against NumPy's weights, within twice what 40,000 draws leave by chance.
+        let tv: f64 = counts
+            .iter()
+            .zip(&p)
+            .map(|(c, p)| (c / f64::from(n) - p).abs())
+            .sum::<f64>()
+            / 2.0;
+        let chance: f64 = p
+            .iter()
+            .map(|p| (p * (1.0 - p) / f64::from(n)).sqrt() * (2.0 / std::f64::consts::PI).sqrt())
+            .sum::<f64>()
+            / 2.0;
+        assert!(tv < 2.0 * chance, "total variation {tv}, chance {chance}");
+        let (rare, common) = (argmin(&log_density), argmax(&log_density));
+        assert!(counts[rare] > 5.0 * counts[common], "{counts:?}");
+        for (i, (&got, want)) in b
+            .rewards
+            .iter()
+            .zip(crate::numpy_check::floats(&v["rewards"]))
+            .enumerate()
+        {
+            assert!(
+                (f64::from(got) - want).abs() < 1e-5,
+                "transition {i}: reward {got}, numpy {want}"
+            );
+        }
+    }
+
+    fn argmin(v: &[f64]) -> usize {
+        (0..v.len()).min_by(|&a, &b| v[a].total_cmp(&v[b])).unwrap()
+    }
+
+    fn argmax(v: &[f64]) -> usize {
+        (0..v.len()).max_by(|&a, &b| v[a].total_cmp(&v[b])).unwrap()
     }
 
     #[test]

@@ -16,6 +16,7 @@ use wsc_tasks::Task;
 use crate::checkpoint::{self, Counters, Header};
 use crate::limiter::{NotNow, RateLimiter};
 use crate::relabel::Relabeller;
+use crate::skew_pool::SkewPool;
 use crate::store::EpisodeStore;
 use wsc_config::replay::ReplayConfig;
 
@@ -56,6 +57,9 @@ pub struct Replay {
     vae_stats: Option<OnlineVaeStats>,
     /// Inserts wait while the online VAE is too far behind its schedule.
     vae_gate: Option<VaeGate>,
+    /// Skew-Fit's scored transitions, once its skew has started: its VAE's training images and (where
+    /// the relabeller takes goals from the replay) its prior goals are drawn from them.
+    skew_pool: Option<SkewPool>,
 }
 
 /// What the schedule owes the online VAE at a count of inserted env steps, against what it trained:
@@ -115,8 +119,50 @@ impl Replay {
             online_vae: false,
             vae_stats: None,
             vae_gate: None,
+            skew_pool: None,
             config,
         })
+    }
+
+    /// Prior goals become latents of replay images (Skew-Fit on Pickup and Door): drawn from the
+    /// skewed distribution once there is one, uniformly before, as rlkit does before its first
+    /// refresh.
+    pub fn relabel_from_replay(&mut self) {
+        self.relabeller.take_prior_goals_from_replay();
+    }
+
+    pub(crate) fn skew_pool(&self) -> Option<&SkewPool> {
+        self.skew_pool.as_ref()
+    }
+
+    pub(crate) fn skew_pool_mut(&mut self) -> Option<&mut SkewPool> {
+        self.skew_pool.as_mut()
+    }
+
+    /// Draws come from `pool` from now on.
+    pub(crate) fn install_skew_pool(&mut self, pool: SkewPool) {
+        self.skew_pool = Some(pool);
+    }
+
+    /// `n` next-observation frames for the VAE's training: from the skewed distribution when there
+    /// is one, else uniform.
+    pub(crate) fn vae_training_frames(&mut self, n: usize, rng: &mut impl rand::Rng) -> Vec<u8> {
+        let Some(pool) = &mut self.skew_pool else {
+            return self.store.random_frames(n, rng);
+        };
+        pool.refresh(self.store.first_transition());
+        let mut out = Vec::with_capacity(n * wsc_proto::messages::IMAGE_BYTES);
+        for _ in 0..n {
+            // A pool whose draws all miss (evicted since the refresh) gives way to a uniform draw.
+            let frame = crate::relabel::skewed_draw(pool, &self.store, rng)
+                .or_else(|| self.store.random_transition(rng))
+                .and_then(|g| self.store.next_frame(g));
+            match frame {
+                Some(f) => out.extend_from_slice(f),
+                None => break,
+            }
+        }
+        out
     }
 
     /// The VAE trains online and version `served` is the one batches are encoded with: call before
@@ -305,11 +351,30 @@ impl Replay {
         self.actors.len()
     }
 
+    /// [`Replay::admission`], with the episode's exploration goal where the run draws them from the
+    /// replay.
+    pub fn admit(&mut self) -> Admission {
+        let mut admission = self.admission();
+        let stored = self.store.transitions();
+        let encoded = stored > 0 && self.store.unencoded_transitions() * 2 <= stored;
+        if admission.admitted && self.relabeller.goals_from_replay() && encoded {
+            if let Some(pool) = &mut self.skew_pool {
+                pool.refresh(self.store.first_transition());
+            }
+            let goal =
+                self.relabeller
+                    .replay_goal(&self.store, self.skew_pool.as_ref(), &mut self.rng);
+            admission.replay_goal = Some(goal.to_vec());
+        }
+        admission
+    }
+
     pub fn admission(&self) -> Admission {
         if let Some(gate) = &self.vae_gate {
             let owed = gate.owed(self.counters.inserted_transitions);
             if owed > gate.max_behind {
                 return Admission {
+                    replay_goal: None,
                     admitted: false,
                     reason: format!(
                         "the online VAE is {owed} batches behind its schedule (at most {} are let \
@@ -321,10 +386,12 @@ impl Replay {
         }
         match self.limiter.may_insert(self.task.horizon() as u64) {
             Ok(()) => Admission {
+                replay_goal: None,
                 admitted: true,
                 reason: String::new(),
             },
             Err(reason) => Admission {
+                replay_goal: None,
                 admitted: false,
                 reason: reason.to_string(),
             },
@@ -368,8 +435,12 @@ impl Replay {
                 stored_transitions: stored,
             };
         }
+        if let Some(pool) = &mut self.skew_pool {
+            pool.refresh(self.store.first_transition());
+        }
         let mut batch = self.relabeller.sample(
             &self.store,
+            self.skew_pool.as_ref(),
             request.batch_size,
             request.with_images,
             &mut self.rng,

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use wsc_node::declare::declared;
 use wsc_node::log_limit::LogLimit;
+use wsc_node::method::Method;
 use wsc_node::network::Mode;
 use wsc_node::periodic::PeriodicCheckpoint;
 use wsc_node::shutdown::Shutdown;
@@ -77,7 +78,7 @@ pub fn serve(options: &ReplayOptions, shutdown: &Shutdown) -> anyhow::Result<()>
             };
             std::fs::create_dir_all(dir)
                 .with_context(|| format!("creating the state folder {}", dir.display()))?;
-            let training = OnlineTraining::start(
+            let mut training = OnlineTraining::start(
                 pretrained,
                 dir,
                 &vae.config,
@@ -92,6 +93,26 @@ pub fn serve(options: &ReplayOptions, shutdown: &Shutdown) -> anyhow::Result<()>
                         pretrained.display(),
                         training.latents()
                     );
+                }
+            }
+            if options.method == Method::SkewFit {
+                let family = online::scene_family(task);
+                let settings = online::SkewSettings {
+                    alpha: vae.skewfit.power(family),
+                    start_epoch: vae.skewfit.skew_start_epoch,
+                    samples: vae.skewfit.density_samples,
+                    pool: vae.skewfit.density_pool,
+                };
+                tracing::info!(
+                    alpha = settings.alpha,
+                    start_epoch = settings.start_epoch,
+                    pool = settings.pool,
+                    goals_from_replay = vae.skewfit.goals.from_replay(family),
+                    "Skew-Fit: the VAE's images and replay goals are drawn with p(x)^alpha"
+                );
+                training.skew_images(settings);
+                if vae.skewfit.goals.from_replay(family) {
+                    replay.relabel_from_replay();
                 }
             }
             let gate = training.gate(vae.config.max_behind_batches);
@@ -294,7 +315,7 @@ fn serve_on(
                 let Ok(Some(query)) = admissions.recv_timeout(POLL) else {
                     continue;
                 };
-                let answer = lock(&replay).admission();
+                let answer = lock(&replay).admit();
                 if let Err(e) = query
                     .reply(query.key_expr().clone(), answer.encode())
                     .wait()

@@ -208,11 +208,43 @@ impl EpisodeStore {
         Ok(evicted)
     }
 
+    /// The running index of the oldest stored transition; transitions are numbered in arrival order
+    /// from the first ever stored, so an index names its transition for as long as it is stored.
+    pub fn first_transition(&self) -> u64 {
+        self.starts.front().copied().unwrap_or(self.end)
+    }
+
+    /// The running index the next stored transition will get.
+    pub fn end_transition(&self) -> u64 {
+        self.end
+    }
+
     /// The episode and step of stored transition `k` (0-based, oldest first), with the episode's
     /// served latents; `None` while those are missing.
     pub fn locate(&self, k: u64) -> Option<Located<'_>> {
-        let global = self.starts.front().copied().unwrap_or(0) + k;
+        self.locate_running(self.first_transition() + k)
+    }
+
+    /// The next-observation frame of the transition with running index `global`; `None` when it is
+    /// not stored (evicted, or not arrived).
+    pub fn next_frame(&self, global: u64) -> Option<&[u8]> {
+        let (i, t) = self.position(global)?;
+        let frames = &self.episodes[i].episode.frames;
+        Some(&frames[(t + 1) * IMAGE_BYTES..(t + 2) * IMAGE_BYTES])
+    }
+
+    /// The episode index and step of running index `global`, while it is stored.
+    fn position(&self, global: u64) -> Option<(usize, usize)> {
+        if global < self.first_transition() || global >= self.end {
+            return None;
+        }
         let i = self.starts.partition_point(|&s| s <= global) - 1;
+        Some((i, (global - self.starts[i]) as usize))
+    }
+
+    /// [`EpisodeStore::locate`] by running index: `None` also when it is not stored.
+    pub fn locate_running(&self, global: u64) -> Option<Located<'_>> {
+        let (i, step) = self.position(global)?;
         let stored = &self.episodes[i];
         let latents = match &stored.served {
             Latents::Own => &stored.episode.observation_latents[..],
@@ -222,7 +254,7 @@ impl EpisodeStore {
         Some(Located {
             episode: &stored.episode,
             latents,
-            step: (global - self.starts[i]) as usize,
+            step,
         })
     }
 
@@ -302,20 +334,20 @@ impl EpisodeStore {
         true
     }
 
+    /// The running index of a transition drawn uniformly; `None` when the store is empty.
+    pub fn random_transition(&self, rng: &mut impl rand::Rng) -> Option<u64> {
+        let total = self.transitions();
+        (total > 0).then(|| self.first_transition() + rng.gen_range(0..total))
+    }
+
     /// `n` next-observation frames of transitions drawn uniformly (the online VAE's training images).
     pub fn random_frames(&self, n: usize, rng: &mut impl rand::Rng) -> Vec<u8> {
-        let total = self.transitions();
         let mut out = Vec::with_capacity(n * IMAGE_BYTES);
-        if total == 0 {
-            return out;
-        }
         for _ in 0..n {
-            let global = self.starts[0] + rng.gen_range(0..total);
-            let i = self.starts.partition_point(|&s| s <= global) - 1;
-            let t = (global - self.starts[i]) as usize + 1;
-            out.extend_from_slice(
-                &self.episodes[i].episode.frames[t * IMAGE_BYTES..(t + 1) * IMAGE_BYTES],
-            );
+            let Some(frame) = self.random_transition(rng).and_then(|g| self.next_frame(g)) else {
+                break;
+            };
+            out.extend_from_slice(frame);
         }
         out
     }

@@ -36,6 +36,13 @@ epoch_env_steps = 100
 batch_size = 16
 # As the reference's sequential loop: the actors wait for each round, so the 300-step run sees one.
 max_behind_batches = 0
+
+[skewfit]
+# Weighted from the first epoch on, with goals from the replay (Pickup's and Door's), so the tiny run
+# scores a pool and draws from it.
+skew_start_epoch = 0
+density_pool = 100
+goals = "replay"
 "#;
 
 fn compose_up(runs: &Path, config: &Path, method: &str) -> String {
@@ -65,7 +72,7 @@ fn every_method_runs_from_compose_up_with_the_vae_trained_online() {
     let config = dir.path().join("tiny.toml");
     std::fs::write(&config, CONFIG).unwrap();
     let runs = dir.path().join("runs");
-    for method in ["wsc", "her", "rig"] {
+    for method in ["wsc", "her", "rig", "skewfit"] {
         let log = compose_up(&runs, &config, method);
         let run = runs.join(format!("ci-{method}"));
         let report: serde_json::Value =
@@ -89,5 +96,11 @@ fn every_method_runs_from_compose_up_with_the_vae_trained_online() {
             replay_log.contains("serving a new observation VAE version"),
             "{method}: no VAE version served:\n{replay_log}"
         );
+        if method == "skewfit" {
+            assert!(
+                replay_log.contains("Skew-Fit's pool scored"),
+                "no skewed pool:\n{replay_log}"
+            );
+        }
     }
 }

@@ -138,6 +138,10 @@ impl Cells {
                         if let Some(kl) = v.last_round.map(|r| r.kl) {
                             cell += &format!(", kl {kl:.2}");
                         }
+                        // Skew-Fit: 1 is uniform over the scored images.
+                        if let Some(skew) = v.skew {
+                            cell += &format!(", skew H {:.3}", skew.normalized_entropy);
+                        }
                         cell + ")"
                     }),
                     bad: r.bad_messages.to_string(),
