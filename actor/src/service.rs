@@ -396,6 +396,9 @@ fn serve_on(
         let image_goal =
             exploration_images.filter(|_| rng.gen::<f64>() < config.image_goal_fraction);
         let goal = if let Some(latent) = replay_goal {
+            if totals.replay_goals == 0 {
+                tracing::info!("exploring with goals the replay draws from its images");
+            }
             totals.replay_goals += 1;
             Goal {
                 latent,

@@ -110,6 +110,11 @@ pub struct SkewFitConfig {
     pub density_pool: u64,
     /// Where exploration goals and the relabelling's prior goals come from.
     pub goals: SkewGoals,
+    /// p(x | z) in the density estimate, around the decoder's mean whatever it trained with: rlkit's
+    /// Gaussian of variance e. With the Bernoulli decoder's own likelihood, summed over 6912
+    /// pixels, log p(x) spread over 126 nats on Pickup and alpha -1 put 40% of the weight on one
+    /// image of 8,550 (normalised entropy 0.18; `docs/skewfit.md`).
+    pub density_likelihood: Likelihood,
 }
 
 impl Default for SkewFitConfig {
@@ -121,6 +126,7 @@ impl Default for SkewFitConfig {
             density_samples: 10,
             density_pool: 10_000,
             goals: SkewGoals::Auto,
+            density_likelihood: Likelihood::Gaussian,
         }
     }
 }

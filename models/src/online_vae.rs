@@ -139,12 +139,11 @@ impl OnlineVae {
         })
     }
 
-    /// Writes the weights, the optimiser and the counters into `dir` (which must exist):
-    /// `vae.safetensors` and `vae.adam.safetensors`, the counters as tensors in the latter.
+    /// Writes the weights, the optimiser and the counters into `dir` (which must exist): a VAE folder
+    /// as `wsc vae` writes one (`model.json`, `vae.safetensors`), so `wsc eval` and the actors load
+    /// it as such, plus `vae.adam.safetensors` with the counters as tensors.
     pub fn save(&self, dir: &Path) -> Result<(), OnlineVaeError> {
-        let path = dir.join(WEIGHTS_FILE);
-        Tensor::write_safetensors(&weights::sorted_variables(&self.vs), &path)
-            .map_err(torch_error(&path))?;
+        write_vae_folder(&self.vs, &self.info, dir)?;
         let mut state = self.adam.state();
         state.push(("vae.version".into(), counter(self.version)));
         state.push(("vae.batches".into(), counter(self.batches)));
@@ -192,7 +191,7 @@ pub struct FrozenVae {
 }
 
 impl FrozenVae {
-    /// A VAE folder written by [`FrozenVae::export`] (or by `wsc vae`), as version `version`.
+    /// A VAE folder written by [`OnlineVae::save`] (or by `wsc vae`), as version `version`.
     pub fn load(dir: &Path, version: u64) -> Result<Self, OnlineVaeError> {
         let (info, vs, vae) = vae::load(dir)?;
         Ok(Self {
@@ -216,10 +215,18 @@ impl FrozenVae {
         encode_with(&self.vae, images)
     }
 
-    /// rlkit's estimate of log p(x) per image ([`Vae::log_density`]), for Skew-Fit's weights.
-    pub fn log_densities(&self, images: &[u8], samples: i64) -> Result<Vec<f64>, OnlineVaeError> {
+    /// rlkit's estimate of log p(x) per image ([`Vae::log_density_as`]) with p(x | z) the
+    /// `likelihood` around the decoder's mean, for Skew-Fit's weights.
+    pub fn log_densities(
+        &self,
+        images: &[u8],
+        samples: i64,
+        likelihood: Likelihood,
+    ) -> Result<Vec<f64>, OnlineVaeError> {
         let x = image_tensor(images)?;
-        let log_px = crate::compute::in_batches(&x, |chunk| self.vae.log_density(chunk, samples));
+        let log_px = crate::compute::in_batches(&x, |chunk| {
+            self.vae.log_density_as(chunk, samples, likelihood)
+        });
         Ok(Vec::<f64>::try_from(log_px.to_kind(Kind::Double))?)
     }
 
@@ -227,26 +234,24 @@ impl FrozenVae {
     pub fn weights(&self) -> Result<Weights, OnlineVaeError> {
         Ok(weights::to_wire(&self.vs, Weights::VAE, self.version)?)
     }
-
-    /// Writes a VAE folder as `wsc vae` does (`model.json`, `vae.safetensors`) into `dir`, which
-    /// must exist, so `wsc eval` and the actors load this version like any trained VAE.
-    pub fn export(&self, dir: &Path) -> Result<(), OnlineVaeError> {
-        let path = dir.join(WEIGHTS_FILE);
-        Tensor::write_safetensors(&weights::sorted_variables(&self.vs), &path)
-            .map_err(torch_error(&path))?;
-        let path = dir.join("model.json");
-        let text = serde_json::to_string_pretty(&self.info).unwrap_or_default();
-        std::fs::write(&path, text).map_err(|e| OnlineVaeError::Torch {
-            path: path.clone(),
-            source: tch::TchError::Io(e),
-        })
-    }
 }
 
 fn encode_with(vae: &Vae, images: &[u8]) -> Result<Vec<f32>, OnlineVaeError> {
     let x = image_tensor(images)?;
     let means = tch::no_grad(|| vae::encode_means(vae, &x));
     Ok(Vec::<f32>::try_from(means.flatten(0, -1))?)
+}
+
+/// `model.json` and `vae.safetensors`, as `wsc vae` writes them, into `dir` (which must exist).
+fn write_vae_folder(vs: &nn::VarStore, info: &VaeInfo, dir: &Path) -> Result<(), OnlineVaeError> {
+    let path = dir.join(WEIGHTS_FILE);
+    Tensor::write_safetensors(&weights::sorted_variables(vs), &path).map_err(torch_error(&path))?;
+    let path = dir.join("model.json");
+    let text = serde_json::to_string_pretty(info).unwrap_or_default();
+    std::fs::write(&path, text).map_err(|e| OnlineVaeError::Torch {
+        path: path.clone(),
+        source: tch::TchError::Io(e),
+    })
 }
 
 /// The files [`OnlineVae::save`] writes.
@@ -357,7 +362,7 @@ mod tests {
             online
                 .frozen()
                 .unwrap()
-                .log_densities(&squares(3), 2)
+                .log_densities(&squares(3), 2, Likelihood::Gaussian)
                 .unwrap()
                 .len(),
             3

@@ -246,6 +246,12 @@ impl Vae {
     /// variance is e, not 1 (the scale differs from the training loss; Skew-Fit's weights only need
     /// the estimate's order). Draws come from torch's generator.
     pub fn log_density(&self, x: &Tensor, samples: i64) -> Tensor {
+        self.log_density_as(x, samples, self.likelihood)
+    }
+
+    /// [`Vae::log_density`] with p(x | z) taken as `likelihood` around the decoder's mean, whatever
+    /// the decoder trained with: rlkit's weights use the Gaussian of variance e.
+    pub fn log_density_as(&self, x: &Tensor, samples: i64, likelihood: Likelihood) -> Tensor {
         tch::no_grad(|| {
             let n = x.size()[0];
             let (mu, logvar) = self.encode(x);
@@ -256,7 +262,7 @@ impl Vae {
                 let eps = Tensor::randn_like(&mu);
                 let z = &mu + &eps * &std;
                 let decoded = self.decode(&z).reshape([n, -1]);
-                total += log_weight(self.likelihood, &flat, &mu, &logvar, &eps, &decoded);
+                total += log_weight(likelihood, &flat, &mu, &logvar, &eps, &decoded);
             }
             total / samples.max(1) as f64
         })

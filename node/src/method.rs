@@ -1,11 +1,11 @@
 //! What the run's method (`method` at the top of the run file, `wsc_config::RunConfig`) decides about
 //! goals. Every process of a run reads the same file:
 //!
-//! | | WSC | HER, RIG |
+//! | | WSC | HER, RIG, Skew-Fit |
 //! |---|---|---|
 //! | goal and achieved goal | `e_I(s)` normalised by the z range, `|I|` numbers | the VAE mean of `s` |
-//! | prior p(z_g) for exploration | Uniform[0, 1]^`|I|` | N(0, I) (the VAE prior) |
-//! | relabelling with prior goals (default) | the task's fraction | HER none, RIG half |
+//! | prior p(z_g) for exploration | Uniform[0, 1]^`|I|` | N(0, I) (the VAE prior); Skew-Fit on Pickup and Door: replay images, skewed |
+//! | relabelling with prior goals (default) | the task's fraction | HER none, RIG and Skew-Fit half |
 //! | reward | `-||e_I(s') - z_g||` | `-||z(s') - z_g||` |
 //!
 //! Everything else (replay, SAC, the policy's VAE observation) is shared, so runs of two methods at

@@ -75,6 +75,8 @@ pub struct SkewSettings {
     pub samples: u32,
     /// Stored transitions scored with each version; 0: all of them.
     pub pool: u64,
+    /// p(x | z) in the density estimate.
+    pub likelihood: wsc_config::baselines::Likelihood,
 }
 
 /// The scoring half of the thread, for Skew-Fit.
@@ -453,7 +455,7 @@ impl OnlineTraining {
             Vec::new()
         } else {
             self.served
-                .log_densities(&frames, i64::from(settings.samples))?
+                .log_densities(&frames, i64::from(settings.samples), settings.likelihood)?
         };
         scoring.work.0 += log_p.len() as u64;
         scoring.work.1 += started.elapsed().as_secs_f64();
@@ -509,19 +511,13 @@ impl OnlineTraining {
         Ok(true)
     }
 
-    /// Batches the schedule owes by now.
+    /// Batches the schedule owes by now (none while nothing is stored to train on).
     fn owed(&self, replay: &Mutex<Replay>) -> u64 {
-        let (inserted, stored) = {
-            let r = lock(replay);
-            (r.counters().inserted_transitions, r.stored_transitions())
-        };
-        if stored == 0 {
+        let r = lock(replay);
+        if r.stored_transitions() == 0 {
             return 0;
         }
-        let epochs = epochs_completed(inserted, self.warmup_env_steps, self.epoch_env_steps);
-        self.schedule
-            .batches_through(epochs)
-            .saturating_sub(self.trainer.batches())
+        self.gate(0).owed(r.counters().inserted_transitions)
     }
 
     fn stats(&self, replay: &Mutex<Replay>) -> OnlineVaeStats {
@@ -554,8 +550,8 @@ impl OnlineTraining {
         };
         let _ = std::fs::remove_dir_all(&staging);
         std::fs::create_dir_all(&staging).map_err(io(&staging))?;
+        // Called at a swap (and at the start), when the trainer's weights are the served ones.
         self.trainer.save(&staging)?;
-        self.served.export(&staging)?;
         let prev = previous(dir);
         if dir.exists() {
             let _ = std::fs::remove_dir_all(&prev);
@@ -764,6 +760,7 @@ mod tests {
             start_epoch: 0,
             samples: 2,
             pool: 20,
+            likelihood: wsc_config::baselines::Likelihood::Gaussian,
         });
         lock(&replay).train_vae_online(online.served_version(), online.gate(u64::MAX));
         // The warm-up (20) and one epoch (10): the skew starts, and version 1 is 1000 batches.

@@ -102,6 +102,7 @@ pub fn serve(options: &ReplayOptions, shutdown: &Shutdown) -> anyhow::Result<()>
                     start_epoch: vae.skewfit.skew_start_epoch,
                     samples: vae.skewfit.density_samples,
                     pool: vae.skewfit.density_pool,
+                    likelihood: vae.skewfit.density_likelihood,
                 };
                 tracing::info!(
                     alpha = settings.alpha,

@@ -101,6 +101,11 @@ fn every_method_runs_from_compose_up_with_the_vae_trained_online() {
                 replay_log.contains("Skew-Fit's pool scored"),
                 "no skewed pool:\n{replay_log}"
             );
+            let actor_log = std::fs::read_to_string(run.join("logs/actor-0.log")).unwrap();
+            assert!(
+                actor_log.contains("goals the replay draws"),
+                "no replay goal reached the actor:\n{actor_log}"
+            );
         }
     }
 }
