@@ -242,6 +242,7 @@ impl OnlineTraining {
         }
         let mut errors = wsc_node::log_limit::LogLimit::new("online VAE errors");
         let mut stats_at = Instant::now();
+        let mut stats_versions = None;
         while !shutdown.requested() {
             let mut idle = false;
             match self.step(replay, &mut publish) {
@@ -258,8 +259,12 @@ impl OnlineTraining {
                     idle = true;
                 }
             }
-            if idle || stats_at.elapsed() >= STATS_EVERY {
+            // At once when a version was served or trained, so no record pairs a new served version
+            // with the batch count of the one before.
+            let versions = Some((self.served.version(), self.trainer.version()));
+            if idle || versions != stats_versions || stats_at.elapsed() >= STATS_EVERY {
                 stats_at = Instant::now();
+                stats_versions = versions;
                 // Computed before the lock is taken: `stats` takes it itself.
                 let stats = self.stats(replay);
                 let mut r = lock(replay);
