@@ -40,6 +40,11 @@ pub fn serve(options: &LearnerOptions, shutdown: &Shutdown) -> anyhow::Result<()
     if config.torch_threads > 0 {
         tch::set_num_threads(config.torch_threads);
     }
+    tracing::info!(
+        threads = tch::get_num_threads(),
+        openmp_wait = %wsc_models::openmp::wait_policy(),
+        "torch threads"
+    );
     let (vae_info, _, _) = wsc_models::vae::load(&options.vae)
         .with_context(|| format!("reading the observation VAE in {}", options.vae.display()))?;
     let method = options.method;

@@ -35,6 +35,7 @@ pub mod init;
 pub mod metrics;
 mod native;
 pub mod online_vae;
+pub mod openmp;
 pub mod rank_pairing;
 pub mod sac;
 pub mod spectral_norm;

@@ -189,6 +189,8 @@ impl OnlineTraining {
             lr = config.lr,
             batch = config.batch_size,
             epoch_env_steps = config.epoch_env_steps,
+            threads = wsc_models::openmp::intra_op_threads(),
+            openmp_wait = %wsc_models::openmp::wait_policy(),
             "training the observation VAE online"
         );
         Ok(training)

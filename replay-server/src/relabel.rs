@@ -131,8 +131,7 @@ impl Relabeller {
         rng: &mut impl Rng,
     ) -> &'a [f32] {
         let at = skew
-            .and_then(|pool| skewed_draw(pool, store, rng))
-            .and_then(|k| store.locate_running(k))
+            .and_then(|pool| skewed_transition(pool, store, rng))
             .unwrap_or_else(|| ready(store, store.transitions(), rng));
         let g = at.episode.goal_dim as usize;
         let achieved = if self.method.goals_in_vae_space() {
@@ -250,16 +249,16 @@ fn ready<'a>(store: &'a EpisodeStore, total: u64, rng: &mut impl Rng) -> Located
 
 const MAX_DRAWS: usize = 64;
 
-/// A running index drawn from `pool` that is still stored with its served latents; `None` after
+/// A transition drawn from `pool` that is still stored with its served latents; `None` after
 /// [`MAX_DRAWS`] misses (the pool's transitions evicted since its refresh, or not yet encoded).
-pub(crate) fn skewed_draw(
+pub(crate) fn skewed_transition<'a>(
     pool: &SkewPool,
-    store: &EpisodeStore,
+    store: &'a EpisodeStore,
     rng: &mut impl Rng,
-) -> Option<u64> {
+) -> Option<Located<'a>> {
     (0..MAX_DRAWS)
         .filter_map(|_| pool.sample(rng))
-        .find(|&k| store.locate_running(k).is_some())
+        .find_map(|k| store.locate_running(k))
 }
 
 #[cfg(test)]

@@ -147,16 +147,18 @@ impl Replay {
     /// `n` next-observation frames for the VAE's training: from the skewed distribution when there
     /// is one, else uniform.
     pub(crate) fn vae_training_frames(&mut self, n: usize, rng: &mut impl rand::Rng) -> Vec<u8> {
-        let Some(pool) = &mut self.skew_pool else {
+        let Some(pool) = refreshed(&mut self.skew_pool, &self.store) else {
             return self.store.random_frames(n, rng);
         };
-        pool.refresh(self.store.first_transition());
         let mut out = Vec::with_capacity(n * wsc_proto::messages::IMAGE_BYTES);
         for _ in 0..n {
             // A pool whose draws all miss (evicted since the refresh) gives way to a uniform draw.
-            let frame = crate::relabel::skewed_draw(pool, &self.store, rng)
-                .or_else(|| self.store.random_transition(rng))
-                .and_then(|g| self.store.next_frame(g));
+            let frame = crate::relabel::skewed_transition(pool, &self.store, rng)
+                .map(|at| at.next_frame())
+                .or_else(|| {
+                    let g = self.store.random_transition(rng)?;
+                    self.store.next_frame(g)
+                });
             match frame {
                 Some(f) => out.extend_from_slice(f),
                 None => break,
@@ -358,12 +360,10 @@ impl Replay {
         let stored = self.store.transitions();
         let encoded = stored > 0 && self.store.unencoded_transitions() * 2 <= stored;
         if admission.admitted && self.relabeller.goals_from_replay() && encoded {
-            if let Some(pool) = &mut self.skew_pool {
-                pool.refresh(self.store.first_transition());
-            }
-            let goal =
-                self.relabeller
-                    .replay_goal(&self.store, self.skew_pool.as_ref(), &mut self.rng);
+            let skew = refreshed(&mut self.skew_pool, &self.store);
+            let goal = self
+                .relabeller
+                .replay_goal(&self.store, skew, &mut self.rng);
             admission.replay_goal = Some(goal.to_vec());
         }
         admission
@@ -435,12 +435,10 @@ impl Replay {
                 stored_transitions: stored,
             };
         }
-        if let Some(pool) = &mut self.skew_pool {
-            pool.refresh(self.store.first_transition());
-        }
+        let skew = refreshed(&mut self.skew_pool, &self.store);
         let mut batch = self.relabeller.sample(
             &self.store,
-            self.skew_pool.as_ref(),
+            skew,
             request.batch_size,
             request.with_images,
             &mut self.rng,
@@ -554,6 +552,13 @@ impl Replay {
             }),
         }
     }
+}
+
+/// The skew pool, with the transitions evicted since its last refresh dropped, ready to draw from.
+fn refreshed<'a>(pool: &'a mut Option<SkewPool>, store: &EpisodeStore) -> Option<&'a SkewPool> {
+    let pool = pool.as_mut()?;
+    pool.refresh(store.first_transition());
+    Some(pool)
 }
 
 #[cfg(test)]

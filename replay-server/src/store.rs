@@ -65,6 +65,14 @@ pub struct Located<'a> {
     pub step: usize,
 }
 
+impl<'a> Located<'a> {
+    /// The frame the transition reached.
+    pub fn next_frame(&self) -> &'a [u8] {
+        let at = (self.step + 1) * IMAGE_BYTES;
+        &self.episode.frames[at..at + IMAGE_BYTES]
+    }
+}
+
 /// Work for the VAE thread: encode `episode`'s frames with VAE `version`.
 #[derive(Debug, Clone)]
 pub struct EncodeJob {

@@ -83,10 +83,10 @@ fn baseline_report(
     script: &Path,
     args: &[String],
 ) -> anyhow::Result<serde_json::Value> {
-    let output = Command::new(python)
-        .arg(script)
-        .args(args)
-        .env("MUJOCO_GL", "egl")
+    let mut command = Command::new(python);
+    command.arg(script).args(args).env("MUJOCO_GL", "egl");
+    wsc_models::openmp::restore_for_child(&mut command);
+    let output = command
         .output()
         .with_context(|| format!("running the baseline with {}", python.display()))?;
     if !output.status.success() {

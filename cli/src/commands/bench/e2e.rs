@@ -544,6 +544,13 @@ fn measure_one(
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    // The learner and the replay run here with sleeping OpenMP workers, as their own binaries do
+    // (`wsc_models::openmp`); the PyTorch peer keeps its users' default.
+    if let Err(e) = wsc_models::openmp::wait_passively() {
+        tracing::warn!(
+            "could not restart with sleeping OpenMP workers ({e}); they spin while idle"
+        );
+    }
     if args.actors.is_empty() || args.actors.contains(&0) || args.seconds <= 0.0 {
         bail!("--actors needs positive counts and --seconds a positive window");
     }
@@ -580,12 +587,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     println!(
         "end to end: router + replay + learner + N actor processes ({}), {} config {}, {:.0} s window \
-         after warm-up and {:.0} s settling",
+         after warm-up and {:.0} s settling, OpenMP wait policy {}",
         args.task,
         bin.file_name().map(|b| b.to_string_lossy()).unwrap_or_default(),
         args.config.display(),
         args.seconds,
-        args.settle_s
+        args.settle_s,
+        wsc_models::openmp::wait_policy()
     );
     println!(
         "{:>6} {:>12} {:>12} {:>10} {:>10} {:>16} {:>14} {:>14} {:>9}",
