@@ -49,11 +49,7 @@ struct Args {
 fn main() -> ExitCode {
     let reexec = wsc_models::openmp::wait_passively();
     wsc_node::init_logging();
-    if let Err(e) = reexec {
-        tracing::warn!(
-            "could not restart with sleeping OpenMP workers ({e}); they spin while idle"
-        );
-    }
+    wsc_models::openmp::warn_if_still_spinning(reexec);
     wsc_models::compute::keep_freed_memory();
     wsc_node::exit_code("wsc-learner", run(Args::parse()))
 }

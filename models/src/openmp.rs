@@ -49,6 +49,16 @@ pub fn wait_passively() -> std::io::Result<()> {
     }
 }
 
+/// Logs why [`wait_passively`] could not restart the process, when it could not; call it once logging
+/// is set up.
+pub fn warn_if_still_spinning(restart: std::io::Result<()>) {
+    if let Err(e) = restart {
+        tracing::warn!(
+            "could not restart with sleeping OpenMP workers ({e}); they spin while idle"
+        );
+    }
+}
+
 /// The wait policy in force, for the start-up log: the variable's value, or "spin, then sleep" when
 /// unset (libgomp's default).
 pub fn wait_policy() -> String {

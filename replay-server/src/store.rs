@@ -68,9 +68,14 @@ pub struct Located<'a> {
 impl<'a> Located<'a> {
     /// The frame the transition reached.
     pub fn next_frame(&self) -> &'a [u8] {
-        let at = (self.step + 1) * IMAGE_BYTES;
-        &self.episode.frames[at..at + IMAGE_BYTES]
+        frame_after(self.episode, self.step)
     }
+}
+
+/// The frame that action `step` of `episode` reached.
+fn frame_after(episode: &Episode, step: usize) -> &[u8] {
+    let at = (step + 1) * IMAGE_BYTES;
+    &episode.frames[at..at + IMAGE_BYTES]
 }
 
 /// Work for the VAE thread: encode `episode`'s frames with VAE `version`.
@@ -237,8 +242,7 @@ impl EpisodeStore {
     /// not stored (evicted, or not arrived).
     pub fn next_frame(&self, global: u64) -> Option<&[u8]> {
         let (i, t) = self.position(global)?;
-        let frames = &self.episodes[i].episode.frames;
-        Some(&frames[(t + 1) * IMAGE_BYTES..(t + 2) * IMAGE_BYTES])
+        Some(frame_after(&self.episodes[i].episode, t))
     }
 
     /// The episode index and step of running index `global`, while it is stored.

@@ -546,11 +546,7 @@ fn measure_one(
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // The learner and the replay run here with sleeping OpenMP workers, as their own binaries do
     // (`wsc_models::openmp`); the PyTorch peer keeps its users' default.
-    if let Err(e) = wsc_models::openmp::wait_passively() {
-        tracing::warn!(
-            "could not restart with sleeping OpenMP workers ({e}); they spin while idle"
-        );
-    }
+    wsc_models::openmp::warn_if_still_spinning(wsc_models::openmp::wait_passively());
     if args.actors.is_empty() || args.actors.contains(&0) || args.seconds <= 0.0 {
         bail!("--actors needs positive counts and --seconds a positive window");
     }
