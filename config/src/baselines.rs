@@ -1,4 +1,4 @@
-//! The baselines' own sections, `[her]`, `[rig]` and `[skewfit]`: each method's observation VAE (which is
+//! The baselines' own sections, `[her]`, `[rig]`, `[skewfit]` and `[skewfit-pred]`: each method's observation VAE (which is
 //! also its goal space; `[M.vae]`) as rlkit's examples configure it for the task family, and Skew-Fit's skew. Only
 //! the section of the run's `method` is read; the goal-relabelling mix of every method is
 //! `[replay.relabel]`, whose unset prior fraction is the method's own (`wsc_replay::relabel`).
@@ -131,6 +131,39 @@ impl Default for SkewFitConfig {
     }
 }
 
+/// `[skewfit-pred]`: SkewFit+pred's factor-prediction head. Everything Skew-Fit about the method (its
+/// VAE, skew and goals) is `[skewfit]`'s, so SkewFit and SkewFit+pred differ by this loss alone.
+///
+/// The paper (appendix, "SkewFit+pred") puts a dense layer on the VAE encoder's output and adds an
+/// MSE prediction loss to the beta-VAE loss; the reference code's head is linear then sigmoid,
+/// against factors normalised to [0, 1], with weight `pred_loss_coeff` (0, off, in every config it
+/// ships; the paper gives no value).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FactorPredictionConfig {
+    /// c of c * MSE, the mean over labelled factors of the squared error, counted on the scale of a
+    /// per-pixel reconstruction error: rlkit's Gaussian decoder's loss is the per-pixel mean, which
+    /// the prediction term is added to as it is; the Bernoulli decoder's is summed over the 6912
+    /// pixel values, so the term is scaled by 6912 too. 1 by default: the paper is silent, and one
+    /// factor's squared error then weighs as much as one pixel's.
+    pub weight: f64,
+}
+
+impl Default for FactorPredictionConfig {
+    fn default() -> Self {
+        Self { weight: 1.0 }
+    }
+}
+
+impl FactorPredictionConfig {
+    pub fn validate(&self) -> Result<(), InvalidBaseline> {
+        if !(self.weight.is_finite() && self.weight > 0.0) {
+            return Err(InvalidBaseline::PredictionWeight(self.weight));
+        }
+        Ok(())
+    }
+}
+
 /// Skew-Fit's goal distribution, `[skewfit] goals`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -211,9 +244,11 @@ pub enum InvalidBaseline {
     #[error("skewfit.density_samples must be at least 1")]
     NoDensitySamples,
     #[error(
-        "method skewfit trains its VAE on skewed replay images, so it needs [vae] online = true"
+        "method {0} trains its VAE on skewed replay images, so it needs [vae] online = true"
     )]
-    SkewWithoutOnlineVae,
+    SkewWithoutOnlineVae(&'static str),
+    #[error("skewfit-pred.weight is {0}; the prediction loss's weight must be finite and above 0")]
+    PredictionWeight(f64),
 }
 
 impl VaeGoalsConfig {
@@ -300,6 +335,12 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(power.validate(), Err(InvalidBaseline::Power(0.5)));
+        let weight = FactorPredictionConfig { weight: -1.0 };
+        assert_eq!(
+            weight.validate(),
+            Err(InvalidBaseline::PredictionWeight(-1.0))
+        );
+        assert_eq!(FactorPredictionConfig::default().validate(), Ok(()));
         assert_eq!("gaussian".parse(), Ok(Likelihood::Gaussian));
         assert!("normal"
             .parse::<Likelihood>()

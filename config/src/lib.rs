@@ -9,7 +9,7 @@
 //! either.
 //!
 //! * [`actor`], [`replay`], [`learner`], [`sac`], [`vae`]: the sections; [`baselines`]: `[her]`,
-//!   `[rig]` and `[skewfit]`, each baseline's own VAE and skew.
+//!   `[rig]`, `[skewfit]` and `[skewfit-pred]`, each baseline's own VAE, skew and prediction loss.
 //! * [`method`]: the methods this build trains.
 //! * [`precision`]: the arithmetic a user asks for, resolved per CPU by `wsc_models::cpu`.
 //! * [`device`]: CPU or CUDA GPU for the trainers, resolved where they run by `wsc_models::device`.
@@ -31,7 +31,7 @@ pub mod seconds;
 pub mod vae;
 
 use actor::ActorConfig;
-use baselines::{SkewFitConfig, VaeGoalsConfig};
+use baselines::{FactorPredictionConfig, SkewFitConfig, VaeGoalsConfig};
 use learner::LearnerConfig;
 use method::Method;
 use replay::ReplayConfig;
@@ -54,6 +54,8 @@ pub struct RunConfig {
     pub her: VaeGoalsConfig,
     pub rig: VaeGoalsConfig,
     pub skewfit: SkewFitConfig,
+    #[serde(rename = "skewfit-pred")]
+    pub skewfit_pred: FactorPredictionConfig,
 }
 
 impl Default for RunConfig {
@@ -68,6 +70,7 @@ impl Default for RunConfig {
             her: VaeGoalsConfig::default(),
             rig: VaeGoalsConfig::default(),
             skewfit: SkewFitConfig::default(),
+            skewfit_pred: FactorPredictionConfig::default(),
         }
     }
 }
@@ -133,8 +136,11 @@ impl RunConfig {
         config.her.validate("her")?;
         config.rig.validate("rig")?;
         config.skewfit.validate()?;
-        if config.method == Method::SkewFit && !config.vae.online {
-            return Err(baselines::InvalidBaseline::SkewWithoutOnlineVae.into());
+        config.skewfit_pred.validate()?;
+        if config.method.skews_replay() && !config.vae.online {
+            return Err(
+                baselines::InvalidBaseline::SkewWithoutOnlineVae(config.method.name()).into(),
+            );
         }
         Ok(config)
     }
@@ -205,12 +211,17 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let err = refused(&dir, "method = \"skewfit\"\n[vae]\nonline = false\n");
         assert!(err.contains("online = true"), "{err}");
+        let err = refused(&dir, "method = \"skewfit-pred\"\n[vae]\nonline = false\n");
+        assert!(err.contains("skewfit-pred") && err.contains("online"), "{err}");
+        let err = refused(&dir, "[skewfit-pred]\nweight = 0\n");
+        assert!(err.contains("skewfit-pred.weight"), "{err}");
         let err = refused(&dir, "method = \"rgi\"\n");
         assert!(err.contains("rgi"), "{err}");
         // The same names on command lines.
         assert_eq!("skewfit".parse(), Ok(Method::SkewFit));
         let err = "rgi".parse::<Method>().unwrap_err();
-        assert!(err.contains("wsc, her, rig, skewfit"), "{err}");
+        assert!(err.contains("wsc, her, rig, skewfit, skewfit-pred"), "{err}");
+        assert_eq!("skewfit-pred".parse(), Ok(Method::SkewFitPred));
         let err = refused(&dir, "[sac]\ntau = 0\n");
         assert!(err.contains("tau") && err.contains("[sac]"), "{err}");
         let err = refused(&dir, "[learner]\nbatch_size = 0\n");
@@ -252,6 +263,7 @@ mod tests {
             "[rig.vae]",
             "[skewfit]",
             "[skewfit.vae]",
+            "[skewfit-pred]",
         ] {
             assert!(text.contains(table), "{table} missing:\n{text}");
         }

@@ -1,10 +1,16 @@
 //! The methods this build can train. The method itself, `method = "wsc"` (the default), `"her"`,
-//! `"rig"` or `"skewfit"`, is the wire protocol's `SampleKind`: every process of a run must agree on it.
+//! `"rig"`, `"skewfit"` or `"skewfit-pred"`, is the wire protocol's `SampleKind`: every process of a run must agree on it.
 
 pub use wsc_proto::messages::SampleKind as Method;
 
 /// The methods this build can train.
-pub const SUPPORTED: [Method; 4] = [Method::Wsc, Method::Her, Method::Rig, Method::SkewFit];
+pub const SUPPORTED: [Method; 5] = [
+    Method::Wsc,
+    Method::Her,
+    Method::Rig,
+    Method::SkewFit,
+    Method::SkewFitPred,
+];
 
 /// A method this build cannot train.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

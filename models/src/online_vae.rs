@@ -22,6 +22,8 @@ pub struct VaeStep {
     pub loss: f64,
     pub reconstruction: f64,
     pub kl: f64,
+    /// The factor head's mean squared error on the labelled batch; SkewFit+pred only.
+    pub prediction: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -52,14 +54,30 @@ pub struct OnlineVae {
     beta: f64,
     version: u64,
     batches: u64,
+    /// SkewFit+pred's labelled images (N x 48 x 48 x 3 bytes) and targets (N x K), which every
+    /// replay batch is paired with a batch of.
+    labelled: Option<(Tensor, Tensor)>,
 }
 
 impl OnlineVae {
     /// Version 0 is the phase-1 VAE in `dir`, as `wsc vae` wrote it; training continues with a fresh
     /// Adam at `lr` and KL weight `beta` (the reference's online trainer makes a new optimiser too).
+    /// A VAE with a factor head goes on training it on the labelled images `wsc vae` left in `dir`.
     pub fn from_pretrained(dir: &Path, lr: f64, beta: f64) -> Result<Self, OnlineVaeError> {
         let (info, vs, vae) = vae::load(dir)?;
         let adam = Adam::new(&vs, lr, 0.9, 0.999);
+        let labelled = match &info.config.prediction {
+            Some(p) => {
+                let k = p.factors.len();
+                let set = vae::read_labelled(dir, k)?;
+                let n = set.len() as i64;
+                Some((
+                    Tensor::from_slice(&set.images).view([n, 48, 48, 3]),
+                    Tensor::from_slice(&set.targets).view([n, k as i64]),
+                ))
+            }
+            None => None,
+        };
         Ok(Self {
             info,
             vs,
@@ -68,6 +86,7 @@ impl OnlineVae {
             beta,
             version: 0,
             batches: 0,
+            labelled,
         })
     }
 
@@ -88,15 +107,33 @@ impl OnlineVae {
         self.vae.likelihood
     }
 
-    /// One Adam step on `images` (N x 48 x 48 x 3 RGB bytes). The version does not change until
-    /// [`OnlineVae::finish_round`].
+    /// One Adam step on `images` (N x 48 x 48 x 3 RGB bytes), and for a VAE with a factor head on as
+    /// many labelled images drawn with replacement (torch's generator). The version does not change
+    /// until [`OnlineVae::finish_round`].
     pub fn train_batch(&mut self, images: &[u8]) -> Result<VaeStep, OnlineVaeError> {
         let x = image_tensor(images)?;
-        let (loss, reconstruction, kl) = self.vae.loss(&x, self.beta);
+        let (mut loss, reconstruction, kl) = self.vae.loss(&x, self.beta);
+        let mut prediction = None;
+        if let Some((images, targets)) = &self.labelled {
+            let picks = Tensor::randint(images.size()[0], [x.size()[0]], (Kind::Int64, Device::Cpu));
+            let labelled = images
+                .index_select(0, &picks)
+                .permute([0, 3, 1, 2])
+                .to_kind(Kind::Float)
+                / 255.0;
+            if let Some(p) = self
+                .vae
+                .prediction_loss(&labelled, &targets.index_select(0, &picks))
+            {
+                prediction = Some(p.mse.double_value(&[]));
+                loss = loss + p.term;
+            }
+        }
         let step = VaeStep {
             loss: loss.double_value(&[]),
             reconstruction: reconstruction.double_value(&[]),
             kl: kl.double_value(&[]),
+            prediction,
         };
         if !step.loss.is_finite() {
             return Err(OnlineVaeError::NonFinite {
@@ -129,7 +166,7 @@ impl OnlineVae {
     /// leaves alone: what encodes the served latents while this VAE trains on.
     pub fn frozen(&self) -> Result<FrozenVae, OnlineVaeError> {
         let mut vs = nn::VarStore::new(Device::Cpu);
-        let vae = Vae::with_likelihood(vs.root(), self.vae.latents, self.vae.likelihood);
+        let vae = Vae::from_config(vs.root(), &self.info.config);
         vs.copy(&self.vs)?;
         Ok(FrozenVae {
             info: self.info.clone(),
@@ -302,7 +339,56 @@ mod tests {
             batches_per_epoch: 2,
             ..Default::default()
         };
-        vae::train(&config, &squares(16), Device::Cpu, dir, |_| {}).unwrap();
+        vae::train(&config, &squares(16), None, Device::Cpu, dir, |_| {}).unwrap();
+    }
+
+    #[test]
+    fn a_factor_head_goes_on_learning_from_the_labelled_images_beside_each_batch() {
+        let dir = tempfile::tempdir().unwrap();
+        let images = squares(16);
+        // The square's row and column, normalised.
+        let targets: Vec<f32> = (0..16)
+            .flat_map(|i| [(i % 4) as f32 / 3.0, ((i / 4) % 4) as f32 / 3.0])
+            .collect();
+        let config = VaeConfig {
+            latents: 4,
+            beta: 1.0,
+            batch: 16,
+            epochs: 1,
+            batches_per_epoch: 2,
+            prediction: Some(vae::FactorPrediction {
+                factors: vec!["row".into(), "col".into()],
+                ranges: vec![[0.0, 3.0]; 2],
+                weight: 1.0,
+            }),
+            ..Default::default()
+        };
+        vae::train(&config, &images, Some(&targets), Device::Cpu, dir.path(), |_| {}).unwrap();
+        tch::manual_seed(1);
+        let mut online = OnlineVae::from_pretrained(dir.path(), 1e-3, 1.0).unwrap();
+        // Replay batches of other images (no square at all): only the labelled batch teaches the head.
+        let replay = vec![20u8; 16 * IMAGE_BYTES];
+        let first = online.train_batch(&replay).unwrap();
+        for _ in 0..60 {
+            online.train_batch(&replay).unwrap();
+        }
+        let last = online.train_batch(&replay).unwrap();
+        let (a, b) = (first.prediction.unwrap(), last.prediction.unwrap());
+        assert!(b < 0.5 * a, "the head's MSE {a} -> {b}");
+        // A saved round keeps the head: the actors' and eval's VAE has the same layers.
+        online.finish_round();
+        let saved = tempfile::tempdir().unwrap();
+        online.save(saved.path()).unwrap();
+        let (info, _, _) = vae::load(saved.path()).unwrap();
+        assert_eq!(info.config.prediction, config.prediction);
+        std::fs::remove_file(dir.path().join(vae::PREDICTION_FILE)).unwrap();
+        let err = OnlineVae::from_pretrained(dir.path(), 1e-3, 1.0).err().unwrap();
+        assert!(err.to_string().contains(vae::PREDICTION_FILE), "{err}");
+        // Without a head, no prediction is reported.
+        let plain = tempfile::tempdir().unwrap();
+        pretrained(plain.path(), Likelihood::Bernoulli);
+        let mut online = OnlineVae::from_pretrained(plain.path(), 1e-3, 1.0).unwrap();
+        assert_eq!(online.train_batch(&replay).unwrap().prediction, None);
     }
 
     #[test]

@@ -15,6 +15,11 @@
 //! KL makes every latent cost more than any picture detail repays: trained that way on push1 the VAE
 //! collapsed to the mean image (KL 0.14 nats), which would leave the policy blind.
 //!
+//! SkewFit+pred's VAE has one more layer, [`FactorPrediction`]'s head: linear from the encoder mean to
+//! the labelled factors, then a sigmoid, trained with a mean squared error against the factors
+//! normalised to [0, 1] over the training images (the paper's appendix, "SkewFit+pred"; the reference
+//! code's `fc3`). The head reads the mean, not the last hidden layer, which the paper found worse.
+//!
 //! [`Vae::log_density`] is rlkit's importance-sampled estimate of log p(x), which Skew-Fit raises to
 //! its power to weight replay images.
 
@@ -53,7 +58,47 @@ pub struct VaeConfig {
     /// Fraction of the training images held out for the test loss.
     pub test_fraction: f64,
     pub seed: u64,
+    /// SkewFit+pred's factor head; `None` for every other method's VAE.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prediction: Option<FactorPrediction>,
 }
+
+/// What SkewFit+pred's head predicts and how much its error weighs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FactorPrediction {
+    /// The predicted factors' names, in the head's output order.
+    pub factors: Vec<String>,
+    /// Each factor's [min, max] over the training images: a target is (value - min) / (max - min).
+    pub ranges: Vec<[f32; 2]>,
+    /// c of c * MSE, on the scale of a per-pixel reconstruction error
+    /// (`wsc_config::baselines::FactorPredictionConfig`).
+    pub weight: f64,
+}
+
+/// The images a VAE's factor head trains on and their targets in [0, 1], what `wsc vae` writes to
+/// [`PREDICTION_FILE`] for phase 2 to go on training the head.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelledImages {
+    /// N x 48 x 48 x 3 RGB.
+    pub images: Vec<u8>,
+    /// N x K, row-major.
+    pub targets: Vec<f32>,
+}
+
+impl LabelledImages {
+    pub fn len(&self) -> usize {
+        self.images.len() / IMAGE_BYTES
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.images.is_empty()
+    }
+}
+
+/// The file of a VAE folder with its head's labelled images.
+pub const PREDICTION_FILE: &str = "prediction.safetensors";
+
+const IMAGE_BYTES: usize = 48 * 48 * 3;
 
 impl Default for VaeConfig {
     fn default() -> Self {
@@ -68,6 +113,7 @@ impl Default for VaeConfig {
             batches_per_epoch: 100,
             test_fraction: 0.1,
             seed: 0,
+            prediction: None,
         }
     }
 }
@@ -128,6 +174,19 @@ fn dense(path: nn::Path, inputs: i64, outputs: i64) -> nn::Linear {
     nn::linear(path, inputs, outputs, config)
 }
 
+/// SkewFit+pred's dense layer on the encoder mean, and its loss's weight.
+#[derive(Debug)]
+struct FactorHead {
+    linear: nn::Linear,
+    weight: f64,
+}
+
+/// [`Vae::prediction_loss`]: the term for the total loss and the mean squared error it weighs.
+pub struct PredictionLoss {
+    pub term: Tensor,
+    pub mse: Tensor,
+}
+
 /// The network.
 #[derive(Debug)]
 pub struct Vae {
@@ -137,6 +196,8 @@ pub struct Vae {
     logvar: nn::Linear,
     decode_fc: nn::Linear,
     deconvs: [Conv; 3],
+    /// SkewFit+pred's factor head.
+    predict: Option<FactorHead>,
     pub latents: i64,
     pub likelihood: Likelihood,
 }
@@ -148,6 +209,25 @@ impl Vae {
     }
 
     pub fn with_likelihood(path: nn::Path, latents: i64, likelihood: Likelihood) -> Self {
+        Self::with_head(path, latents, likelihood, None)
+    }
+
+    /// The network `config` describes, with its factor head when it has one.
+    pub fn from_config(path: nn::Path, config: &VaeConfig) -> Self {
+        Self::with_head(
+            path,
+            config.latents,
+            config.likelihood,
+            config.prediction.as_ref(),
+        )
+    }
+
+    fn with_head(
+        path: nn::Path,
+        latents: i64,
+        likelihood: Likelihood,
+        prediction: Option<&FactorPrediction>,
+    ) -> Self {
         Self {
             convs: [
                 Conv::new(&path / "conv0", 3, 16, 5, 3, false),
@@ -163,6 +243,10 @@ impl Vae {
                 Conv::new(&path / "deconv1", 32, 16, 3, 2, true),
                 Conv::new(&path / "deconv2", 16, 3, 6, 3, true),
             ],
+            predict: prediction.map(|p| FactorHead {
+                linear: dense(&path / "predict", latents, p.factors.len() as i64),
+                weight: p.weight,
+            }),
             latents,
             likelihood,
         }
@@ -236,6 +320,36 @@ impl Vae {
             .sum_dim_intlist(1, false, Kind::Float)
             .mean(Kind::Float);
         (&reconstruction + &kl * beta, reconstruction, kl)
+    }
+
+    /// The factor head's loss on images `x` against `targets` (N x K in [0, 1]): the mean squared
+    /// error, and the term added to the beta-VAE loss, the error times the weight and, for the
+    /// Bernoulli decoder, whose reconstruction is summed over pixels where the Gaussian one's is the
+    /// mean, times the image length, so a weight of 1 puts one factor's error on a par with one
+    /// pixel's for both. `None` for a VAE without the head.
+    pub fn prediction_loss(&self, x: &Tensor, targets: &Tensor) -> Option<PredictionLoss> {
+        let head = self.predict.as_ref()?;
+        let (mu, _) = self.encode(x);
+        let mse = mu
+            .apply(&head.linear)
+            .sigmoid()
+            .mse_loss(targets, tch::Reduction::Mean);
+        let scale = match self.likelihood {
+            Likelihood::Bernoulli => IMAGE_BYTES as f64,
+            Likelihood::Gaussian => 1.0,
+        };
+        Some(PredictionLoss {
+            term: &mse * (head.weight * scale),
+            mse,
+        })
+    }
+
+    /// The factor head's predictions in [0, 1] for images `x` (N x K); `None` without the head.
+    pub fn predict_factors(&self, x: &Tensor) -> Option<Tensor> {
+        let head = self.predict.as_ref()?;
+        Some(tch::no_grad(|| {
+            self.encode(x).0.apply(&head.linear).sigmoid()
+        }))
     }
 
     /// rlkit's importance-sampled estimate of log p(x) per image (`compute_p_x_np_to_np` with
@@ -314,6 +428,9 @@ pub struct EpochRecord {
     pub train_loss: f64,
     pub train_reconstruction: f64,
     pub train_kl: f64,
+    /// The factor head's mean squared error (targets in [0, 1]); only for a VAE with one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_prediction: Option<f64>,
     pub test_loss: f64,
     pub seconds: f64,
 }
@@ -340,15 +457,30 @@ pub enum VaeError {
 
 /// Trains on `images` (M x 48 x 48 x 3 uint8) on `device` and writes `vae.safetensors`, `model.json`
 /// and `losses.jsonl` into `out`. Returns the trained network, on the CPU (for reconstructions), and
-/// the epoch records.
+/// the epoch records. A VAE with a factor head (`config.prediction`) takes `targets`, M x K in
+/// [0, 1] beside the images, trains the head on the same batches and writes them with the images to
+/// [`PREDICTION_FILE`] for phase 2.
 pub fn train(
     config: &VaeConfig,
     images: &[u8],
+    targets: Option<&[f32]>,
     device: Device,
     out: &Path,
     mut on_epoch: impl FnMut(&EpochRecord),
 ) -> Result<(nn::VarStore, Vae, Vec<EpochRecord>), VaeError> {
-    let m = images.len() / (48 * 48 * 3);
+    let m = images.len() / IMAGE_BYTES;
+    let k = config.prediction.as_ref().map_or(0, |p| p.factors.len());
+    match (k, targets) {
+        (0, None) => {}
+        (k, Some(t)) if k > 0 && t.len() == m * k => {}
+        (k, t) => {
+            return Err(VaeError::Data(format!(
+                "a VAE predicting {k} factors of {m} images needs {} targets; got {}",
+                m * k,
+                t.map_or(0, <[f32]>::len)
+            )))
+        }
+    }
     if m < 2
         || config.batch < 1
         || config.epochs == 0
@@ -365,9 +497,14 @@ pub fn train(
     })?;
     tch::manual_seed(config.seed as i64);
     let mut vs = nn::VarStore::new(device);
-    let vae = Vae::with_likelihood(vs.root(), config.latents, config.likelihood);
+    let vae = Vae::from_config(vs.root(), config);
     let mut adam = Adam::new(&vs, config.lr, 0.9, 0.999);
     let all = images_to_tensor(images, device);
+    let all_targets = targets.map(|t| {
+        Tensor::from_slice(t)
+            .view([m as i64, k as i64])
+            .to_device(device)
+    });
     let rows = |picks: &[i64]| Tensor::from_slice(picks).to_device(device);
     let mut order: Vec<i64> = (0..m as i64).collect();
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
@@ -384,17 +521,24 @@ pub fn train(
     let mut tensorboard = wsc_tensorboard::EventWriter::create(&tensorboard_dir)?;
     for epoch in 1..=config.epochs {
         let start = Instant::now();
-        let (mut total, mut recon, mut kl, mut batches) = (0.0, 0.0, 0.0, 0.0);
+        let (mut total, mut recon, mut kl, mut predicted, mut batches) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for _ in 0..config.batches_per_epoch {
             let picks: Vec<i64> = (0..config.batch)
                 .map(|_| train_idx[rng.gen_range(0..train_idx.len())])
                 .collect();
-            let x = all.index_select(0, &rows(&picks));
-            let (loss, r, k) = vae.loss(&x, config.beta);
+            let picks = rows(&picks);
+            let x = all.index_select(0, &picks);
+            let (mut loss, r, kl_part) = vae.loss(&x, config.beta);
+            if let Some(targets) = &all_targets {
+                if let Some(p) = vae.prediction_loss(&x, &targets.index_select(0, &picks)) {
+                    loss = loss + p.term;
+                    predicted += p.mse.double_value(&[]);
+                }
+            }
             adam.backward_step(&loss);
             total += loss.double_value(&[]);
             recon += r.double_value(&[]);
-            kl += k.double_value(&[]);
+            kl += kl_part.double_value(&[]);
             batches += 1.0;
         }
         let test_loss = if test_count > 0 {
@@ -407,6 +551,7 @@ pub fn train(
             train_loss: total / batches,
             train_reconstruction: recon / batches,
             train_kl: kl / batches,
+            train_prediction: all_targets.as_ref().map(|_| predicted / batches),
             test_loss,
             seconds: start.elapsed().as_secs_f64(),
         };
@@ -434,6 +579,16 @@ pub fn train(
         path: log_path.clone(),
         source,
     })?;
+    if let Some(targets) = targets {
+        write_labelled(
+            out,
+            &LabelledImages {
+                images: images.to_vec(),
+                targets: targets.to_vec(),
+            },
+            k,
+        )?;
+    }
     let weights = out.join("vae.safetensors");
     vs.save(&weights).map_err(|source| VaeError::Torch {
         path: weights.clone(),
@@ -476,13 +631,107 @@ pub fn read_info(dir: &Path) -> Result<VaeInfo, VaeError> {
 pub fn load(dir: &Path) -> Result<(VaeInfo, nn::VarStore, Vae), VaeError> {
     let info = read_info(dir)?;
     let mut vs = nn::VarStore::new(Device::Cpu);
-    let vae = Vae::with_likelihood(vs.root(), info.latents as i64, info.config.likelihood);
+    let vae = Vae::from_config(vs.root(), &info.config);
     let weights = dir.join("vae.safetensors");
     vs.load(&weights).map_err(|source| VaeError::Torch {
         path: weights.clone(),
         source,
     })?;
     Ok((info, vs, vae))
+}
+
+/// Writes the factor head's images and targets (`k` per image) to `dir`'s [`PREDICTION_FILE`].
+pub fn write_labelled(dir: &Path, labelled: &LabelledImages, k: usize) -> Result<(), VaeError> {
+    let n = labelled.len() as i64;
+    let path = dir.join(PREDICTION_FILE);
+    let tensors = [
+        (
+            "images",
+            Tensor::from_slice(&labelled.images).view([n, 48, 48, 3]),
+        ),
+        (
+            "targets",
+            Tensor::from_slice(&labelled.targets).view([n, k as i64]),
+        ),
+    ];
+    Tensor::write_safetensors(&tensors, &path).map_err(|source| VaeError::Torch { path, source })
+}
+
+/// What [`write_labelled`] wrote into `dir`, checked against `k` targets per image.
+pub fn read_labelled(dir: &Path, k: usize) -> Result<LabelledImages, VaeError> {
+    let path = dir.join(PREDICTION_FILE);
+    let torch = |source| VaeError::Torch {
+        path: path.clone(),
+        source,
+    };
+    let named: std::collections::HashMap<String, Tensor> = Tensor::read_safetensors(&path)
+        .map_err(torch)?
+        .into_iter()
+        .collect();
+    let get = |name: &str| {
+        named.get(name).ok_or_else(|| {
+            VaeError::Data(format!("{}: no tensor {name:?}", path.display()))
+        })
+    };
+    let (images, targets) = (get("images")?, get("targets")?);
+    let n = images.size().first().copied().unwrap_or(0);
+    if images.size() != [n, 48, 48, 3]
+        || images.kind() != Kind::Uint8
+        || targets.size() != [n, k as i64]
+        || targets.kind() != Kind::Float
+    {
+        return Err(VaeError::Data(format!(
+            "{}: images {:?} {:?} and targets {:?} {:?}; expected N x 48 x 48 x 3 bytes and N x {k} floats",
+            path.display(),
+            images.size(),
+            images.kind(),
+            targets.size(),
+            targets.kind()
+        )));
+    }
+    let labelled = LabelledImages {
+        images: Vec::<u8>::try_from(images.flatten(0, -1)).map_err(torch)?,
+        targets: Vec::<f32>::try_from(targets.flatten(0, -1)).map_err(torch)?,
+    };
+    if labelled.is_empty() {
+        return Err(VaeError::Data(format!("{}: no images", path.display())));
+    }
+    Ok(labelled)
+}
+
+/// Factor values normalised per factor to [0, 1] by their range over the rows: `factors` is N x K
+/// raw values, `chosen` the columns kept, in order. Returns the N x |chosen| targets and each
+/// chosen factor's [min, max]; a factor that never varies maps to 0.
+pub fn normalised_targets(
+    factors: &[f32],
+    k: usize,
+    chosen: &[usize],
+) -> (Vec<f32>, Vec<[f32; 2]>) {
+    let ranges: Vec<[f32; 2]> = chosen
+        .iter()
+        .map(|&j| {
+            factors
+                .iter()
+                .skip(j)
+                .step_by(k)
+                .fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], &v| {
+                    [lo.min(v), hi.max(v)]
+                })
+        })
+        .collect();
+    let targets = factors
+        .chunks_exact(k)
+        .flat_map(|row| {
+            chosen.iter().zip(&ranges).map(|(&j, &[lo, hi])| {
+                if hi > lo {
+                    (row[j] - lo) / (hi - lo)
+                } else {
+                    0.0
+                }
+            })
+        })
+        .collect();
+    (targets, ranges)
 }
 
 /// Encoder means, in batches.
@@ -592,6 +841,128 @@ mod tests {
         }
     }
 
+    /// The squares of `training_lowers_the_loss_on_structured_images`, and their row and column.
+    fn squares(count: usize) -> (Vec<u8>, Vec<f32>) {
+        let (mut images, mut factors) = (Vec::new(), Vec::new());
+        for i in 0..count {
+            let (row, col) = (i % 4, (i / 4) % 4);
+            for p in 0..48 * 48 {
+                let on = p / 48 / 12 == row && p % 48 / 12 == col;
+                images.extend(if on { [230u8, 230, 230] } else { [20, 20, 20] });
+            }
+            factors.extend([row as f32 * 0.1, 7.0, col as f32 * 2.0 - 1.0]);
+        }
+        (images, factors)
+    }
+
+    #[test]
+    fn targets_are_each_chosen_factor_scaled_by_its_range() {
+        let (_, factors) = squares(16);
+        let (targets, ranges) = normalised_targets(&factors, 3, &[2, 0, 1]);
+        assert_eq!(ranges, vec![[-1.0, 5.0], [0.0, 0.3], [7.0, 7.0]]);
+        for (i, row) in targets.chunks_exact(3).enumerate() {
+            let (r, c) = ((i % 4) as f32, ((i / 4) % 4) as f32);
+            assert!((row[0] - c / 3.0).abs() < 1e-6 && (row[1] - r / 3.0).abs() < 1e-6);
+            assert_eq!(row[2], 0.0, "a constant factor maps to 0");
+        }
+    }
+
+    /// The added term against the sum written out one number at a time: weight x 6912 (Bernoulli) or
+    /// weight (Gaussian) x the mean over images and factors of (sigmoid(w . mu + b) - t)^2.
+    #[test]
+    fn the_prediction_term_is_the_weighted_mean_squared_error_of_the_head() {
+        for (likelihood, scale) in [(Likelihood::Bernoulli, 6912.0), (Likelihood::Gaussian, 1.0)] {
+            tch::manual_seed(5);
+            let vs = nn::VarStore::new(Device::Cpu);
+            let config = VaeConfig {
+                latents: 3,
+                likelihood,
+                prediction: Some(FactorPrediction {
+                    factors: vec!["a".into(), "b".into()],
+                    ranges: vec![[0.0, 1.0]; 2],
+                    weight: 0.5,
+                }),
+                ..Default::default()
+            };
+            let vae = Vae::from_config(vs.root(), &config);
+            let x = Tensor::rand([4, 3, 48, 48], (Kind::Float, Device::Cpu));
+            let t = [0.1f32, 0.9, 0.5, 0.0, 1.0, 0.3, 0.7, 0.2];
+            let targets = Tensor::from_slice(&t).view([4, 2]);
+            let loss = vae.prediction_loss(&x, &targets).unwrap();
+            let mu = Vec::<f32>::try_from(vae.encode(&x).0.flatten(0, -1)).unwrap();
+            let vars = vs.variables();
+            let w = Vec::<f32>::try_from(vars["predict.weight"].flatten(0, -1)).unwrap();
+            let b = Vec::<f32>::try_from(&vars["predict.bias"]).unwrap();
+            let mut sum = 0.0f64;
+            for n in 0..4 {
+                for k in 0..2 {
+                    let a: f64 = (0..3)
+                        .map(|j| f64::from(w[k * 3 + j]) * f64::from(mu[n * 3 + j]))
+                        .sum::<f64>()
+                        + f64::from(b[k]);
+                    let p = 1.0 / (1.0 + (-a).exp());
+                    sum += (p - f64::from(t[n * 2 + k])).powi(2);
+                }
+            }
+            let mse = sum / 8.0;
+            assert!((loss.mse.double_value(&[]) - mse).abs() < 1e-6, "{likelihood:?}");
+            let term = loss.term.double_value(&[]);
+            assert!(
+                (term - 0.5 * scale * mse).abs() < 1e-4 * (1.0 + term),
+                "{likelihood:?}: {term} against {}",
+                0.5 * scale * mse
+            );
+        }
+        let vs = nn::VarStore::new(Device::Cpu);
+        let plain = Vae::new(vs.root(), 3);
+        let x = Tensor::rand([2, 3, 48, 48], (Kind::Float, Device::Cpu));
+        assert!(plain.prediction_loss(&x, &Tensor::zeros([2, 2], (Kind::Float, Device::Cpu))).is_none());
+    }
+
+    #[test]
+    fn a_factor_head_learns_the_factors_and_its_folder_keeps_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let (images, factors) = squares(32);
+        let (targets, ranges) = normalised_targets(&factors, 3, &[0, 2]);
+        let config = VaeConfig {
+            latents: 8,
+            beta: 0.1,
+            batch: 16,
+            epochs: 15,
+            prediction: Some(FactorPrediction {
+                factors: vec!["row".into(), "col".into()],
+                ranges,
+                weight: 1.0,
+            }),
+            ..Default::default()
+        };
+        let (_, _, records) =
+            train(&config, &images, Some(&targets), Device::Cpu, dir.path(), |_| {}).unwrap();
+        let (first, last) = (
+            records[0].train_prediction.unwrap(),
+            records.last().unwrap().train_prediction.unwrap(),
+        );
+        assert!(last < 0.02 && last < 0.3 * first, "prediction MSE {first} -> {last}");
+        let (info, _, vae) = load(dir.path()).unwrap();
+        assert_eq!(info.config.prediction, config.prediction);
+        let predicted = vae
+            .predict_factors(&images_to_tensor(&images, Device::Cpu))
+            .unwrap();
+        let predicted = Vec::<f32>::try_from(predicted.flatten(0, -1)).unwrap();
+        let error = predicted
+            .iter()
+            .zip(&targets)
+            .map(|(p, t)| (p - t).powi(2))
+            .sum::<f32>()
+            / targets.len() as f32;
+        assert!(error < 0.03, "the loaded head's MSE {error}");
+        let labelled = read_labelled(dir.path(), 2).unwrap();
+        assert_eq!((labelled.images, labelled.targets), (images.clone(), targets.clone()));
+        assert!(read_labelled(dir.path(), 3).unwrap_err().to_string().contains("N x 3"));
+        let err = train(&config, &images, None, Device::Cpu, dir.path(), |_| {}).unwrap_err();
+        assert!(err.to_string().contains("needs 64 targets; got 0"), "{err}");
+    }
+
     #[test]
     fn training_lowers_the_loss_on_structured_images() {
         let dir = tempfile::tempdir().unwrap();
@@ -611,7 +982,8 @@ mod tests {
             epochs: 15,
             ..Default::default()
         };
-        let (_, _, records) = train(&config, &images, Device::Cpu, dir.path(), |_| {}).unwrap();
+        let (_, _, records) =
+            train(&config, &images, None, Device::Cpu, dir.path(), |_| {}).unwrap();
         let (first, last) = (records[0].train_loss, records.last().unwrap().train_loss);
         assert!(last < 0.7 * first, "loss {first} -> {last}");
         let (info, _, vae) = load(dir.path()).unwrap();

@@ -133,11 +133,21 @@ pub enum SampleKind {
     /// SkewFit: goals from the skewed replay distribution, VAE-space reward.
     #[serde(rename = "skewfit")]
     SkewFit,
+    /// SkewFit+pred (the paper's section 5.2): SkewFit whose VAE also predicts the labelled
+    /// factors' exact values from its encoder mean, an auxiliary loss on the weak-label dataset.
+    #[serde(rename = "skewfit-pred")]
+    SkewFitPred,
 }
 
 impl SampleKind {
     /// Every method the protocol names.
-    pub const ALL: [SampleKind; 4] = [Self::Wsc, Self::Her, Self::Rig, Self::SkewFit];
+    pub const ALL: [SampleKind; 5] = [
+        Self::Wsc,
+        Self::Her,
+        Self::Rig,
+        Self::SkewFit,
+        Self::SkewFitPred,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -145,7 +155,18 @@ impl SampleKind {
             Self::Her => "her",
             Self::Rig => "rig",
             Self::SkewFit => "skewfit",
+            Self::SkewFitPred => "skewfit-pred",
         }
+    }
+
+    /// Whether the VAE trains on, and goals come from, replay images weighted by p(x)^alpha.
+    pub fn skews_replay(self) -> bool {
+        matches!(self, Self::SkewFit | Self::SkewFitPred)
+    }
+
+    /// Whether the observation VAE also learns to predict the labelled factors.
+    pub fn predicts_factors(self) -> bool {
+        self == Self::SkewFitPred
     }
 
     /// Whether goals live in the observation VAE's latent space (every method but WSC).

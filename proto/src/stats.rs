@@ -13,7 +13,7 @@ use crate::topics::Role;
 use crate::DecodeError;
 
 /// The version of the stats records' schema.
-pub const STATS_SCHEMA_VERSION: u16 = 4;
+pub const STATS_SCHEMA_VERSION: u16 = 5;
 
 /// One stats sample from one process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -175,6 +175,8 @@ pub struct VaeRound {
     pub reconstruction: f64,
     #[serde(deserialize_with = "f64_or_nan")]
     pub kl: f64,
+    /// SkewFit+pred's factor head: mean squared error on the labelled batches (targets in [0, 1]).
+    pub factor_mse: Option<f64>,
     #[serde(deserialize_with = "f64_or_nan")]
     pub seconds: f64,
 }

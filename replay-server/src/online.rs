@@ -125,6 +125,9 @@ struct RoundSums {
     loss: f64,
     reconstruction: f64,
     kl: f64,
+    /// The factor head's error and the batches that had it.
+    factor_mse: f64,
+    predicted: u64,
     started: Option<Instant>,
 }
 
@@ -351,6 +354,10 @@ impl OnlineTraining {
             self.round.loss += step.loss;
             self.round.reconstruction += step.reconstruction;
             self.round.kl += step.kl;
+            if let Some(mse) = step.prediction {
+                self.round.factor_mse += mse;
+                self.round.predicted += 1;
+            }
         }
         lock(replay).set_vae_trained(self.trainer.batches(), false);
         if self.trainer.batches() >= ends_at {
@@ -363,6 +370,7 @@ impl OnlineTraining {
                 loss: sums.loss / n,
                 reconstruction: sums.reconstruction / n,
                 kl: sums.kl / n,
+                factor_mse: (sums.predicted > 0).then(|| sums.factor_mse / sums.predicted as f64),
                 seconds: sums.started.map_or(0.0, |t| t.elapsed().as_secs_f64()),
             });
             lock(replay).store_mut().begin_next(version);
@@ -371,6 +379,7 @@ impl OnlineTraining {
                 batches = sums.batches,
                 loss = sums.loss / n,
                 kl = sums.kl / n,
+                factor_mse = self.last_round.and_then(|r| r.factor_mse),
                 "online VAE round done; re-encoding the store with it"
             );
         }
@@ -625,7 +634,7 @@ mod tests {
             test_fraction: 0.0,
             ..Default::default()
         };
-        wsc_models::vae::train(&config, &images, tch::Device::Cpu, dir, |_| {}).unwrap();
+        wsc_models::vae::train(&config, &images, None, tch::Device::Cpu, dir, |_| {}).unwrap();
     }
 
     fn replay() -> Mutex<Replay> {

@@ -52,7 +52,7 @@ pub fn default_prior_fraction(method: Method, task: &Task) -> f32 {
         Method::Her => 0.0,
         // rlkit's Skew-Fit examples relabel half the batch with env goals (fraction_goals_env_goals
         // 0.5), and rlkit's RIG is Skew-Fit at skew power 0 with goals from the VAE prior.
-        Method::Rig | Method::SkewFit => 0.5,
+        Method::Rig | Method::SkewFit | Method::SkewFitPred => 0.5,
     }
 }
 
@@ -345,6 +345,7 @@ mod tests {
             (Method::Her, 0.0f32),
             (Method::Rig, 0.5),
             (Method::SkewFit, 0.5),
+            (Method::SkewFitPred, 0.5),
         ] {
             let r = Relabeller::new(&RelabelConfig::default(), task, method).unwrap();
             let (rollout, p, future) = r.fractions();

@@ -14,7 +14,6 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use wsc_node::declare::declared;
 use wsc_node::log_limit::LogLimit;
-use wsc_node::method::Method;
 use wsc_node::network::Mode;
 use wsc_node::periodic::PeriodicCheckpoint;
 use wsc_node::shutdown::Shutdown;
@@ -95,7 +94,7 @@ pub fn serve(options: &ReplayOptions, shutdown: &Shutdown) -> anyhow::Result<()>
                     );
                 }
             }
-            if options.method == Method::SkewFit {
+            if options.method.skews_replay() {
                 let family = online::scene_family(task);
                 let settings = online::SkewSettings {
                     alpha: vae.skewfit.power(family),

@@ -85,6 +85,7 @@ fn method_label(method: Method) -> &'static str {
         Method::Her => "HER",
         Method::Rig => "RIG",
         Method::SkewFit => "SkewFit",
+        Method::SkewFitPred => "SkewFit+pred",
     }
 }
 

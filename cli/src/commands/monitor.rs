@@ -135,8 +135,11 @@ impl Cells {
                         if v.newest_version > v.served_version {
                             cell += &format!(", {} re-encoding", v.newest_version);
                         }
-                        if let Some(kl) = v.last_round.map(|r| r.kl) {
-                            cell += &format!(", kl {kl:.2}");
+                        if let Some(round) = v.last_round {
+                            cell += &format!(", kl {:.2}", round.kl);
+                            if let Some(mse) = round.factor_mse {
+                                cell += &format!(", factor mse {mse:.3}");
+                            }
                         }
                         // Skew-Fit: 1 is uniform over the scored images.
                         if let Some(skew) = v.skew {

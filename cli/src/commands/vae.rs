@@ -8,7 +8,7 @@ use wsc_config::baselines::{BaselineVae, SceneFamily};
 use wsc_config::device::DeviceChoice;
 use wsc_envs::{Family, Task};
 use wsc_models::rank_pairing::images_to_tensor;
-use wsc_models::vae::{self, Likelihood, VaeConfig};
+use wsc_models::vae::{self, FactorPrediction, Likelihood, VaeConfig};
 
 use wsc_plots::{ImageGrid, LineFigure, RgbView, Series, Tile};
 
@@ -61,7 +61,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let data =
         wsc_envs::dataset::load(&path).with_context(|| format!("reading {}", path.display()))?;
     let task = task_name(&path);
-    let defaults = method_defaults(args.method, args.config.as_deref(), &task)?;
+    let run_config = wsc_config::RunConfig::load(args.config.as_deref())?;
+    let defaults = method_defaults(args.method, &run_config, &task);
+    let (prediction, targets) = if args.method.predicts_factors() {
+        let (prediction, targets) =
+            factor_targets(&data, run_config.skewfit_pred.weight, &path)?;
+        (Some(prediction), Some(targets))
+    } else {
+        (None, None)
+    };
     let beta = args.beta.unwrap_or(defaults.beta);
     let latents = args.latents.unwrap_or(i64::from(defaults.latents));
     let likelihood = args.likelihood.unwrap_or(defaults.likelihood);
@@ -74,6 +82,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         epochs: args.epochs,
         batches_per_epoch: args.batches_per_epoch,
         seed: args.seed,
+        prediction,
         ..Default::default()
     };
     tracing::info!(
@@ -86,18 +95,26 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         batches_per_epoch = args.batches_per_epoch,
         "training the observation VAE"
     );
-    let (_vs, vae, records) = vae::train(&config, &data.images, device, &args.out, |r| {
-        if r.epoch % 10 == 0 || r.epoch == 1 {
-            tracing::info!(
-                epoch = r.epoch,
-                loss = format!("{:.4}", r.train_loss),
-                reconstruction = format!("{:.1}", r.train_reconstruction),
-                kl = format!("{:.3}", r.train_kl),
-                test = format!("{:.4}", r.test_loss),
-                "epoch"
-            );
-        }
-    })
+    let (_vs, vae, records) = vae::train(
+        &config,
+        &data.images,
+        targets.as_deref(),
+        device,
+        &args.out,
+        |r| {
+            if r.epoch % 10 == 0 || r.epoch == 1 {
+                tracing::info!(
+                    epoch = r.epoch,
+                    loss = format!("{:.4}", r.train_loss),
+                    reconstruction = format!("{:.1}", r.train_reconstruction),
+                    kl = format!("{:.3}", r.train_kl),
+                    factor_mse = r.train_prediction.map(|p| format!("{p:.4}")),
+                    test = format!("{:.4}", r.test_loss),
+                    "epoch"
+                );
+            }
+        },
+    )
     .with_context(|| format!("training into {}", args.out.display()))?;
 
     // recon.png: 8 originals above their reconstructions.
@@ -156,6 +173,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         last.train_kl,
         last.test_loss
     );
+    if let (Some(mse), Some(p)) = (last.train_prediction, &config.prediction) {
+        println!(
+            "factor head ({}): mean squared error {mse:.4} on targets in [0, 1]",
+            p.factors.join(", ")
+        );
+    }
     if let Some(factors) = factors {
         let shown: Vec<String> = factors
             .iter()
@@ -218,22 +241,56 @@ fn eval_correlations(
     Ok(Some(factors))
 }
 
+/// SkewFit+pred's head and its targets: every labelled factor of the dataset, its true values
+/// normalised over the training images.
+fn factor_targets(
+    data: &wsc_envs::dataset::WeakDataset,
+    weight: f64,
+    path: &std::path::Path,
+) -> anyhow::Result<(FactorPrediction, Vec<f32>)> {
+    let Some(values) = data.factors.as_deref() else {
+        anyhow::bail!(
+            "method skewfit-pred trains its VAE to predict the labelled factors' true values, and {} \
+             has none (images imported without them); use a dataset from `wsc dataset`",
+            path.display()
+        );
+    };
+    let chosen: Vec<usize> = (0..data.factor_count())
+        .filter(|&j| data.labelled[j])
+        .collect();
+    anyhow::ensure!(
+        !chosen.is_empty(),
+        "{}: no factor is labelled, so skewfit-pred's head has nothing to predict",
+        path.display()
+    );
+    let (targets, ranges) = vae::normalised_targets(values, data.factor_count(), &chosen);
+    let prediction = FactorPrediction {
+        factors: chosen
+            .iter()
+            .map(|&j| data.factor_names[j].clone())
+            .collect(),
+        ranges,
+        weight,
+    };
+    Ok((prediction, targets))
+}
+
 /// The VAE a method trains by default on a dataset of `task`: WSC's observation encoder, or the
 /// baseline's own from its section of the run file (defaults per family when there is none).
+/// SkewFit+pred's is SkewFit's.
 fn method_defaults(
     method: wsc_config::method::Method,
-    config: Option<&std::path::Path>,
+    run: &wsc_config::RunConfig,
     task: &str,
-) -> anyhow::Result<BaselineVae> {
+) -> BaselineVae {
     use wsc_config::method::Method;
-    let run = wsc_config::RunConfig::load(config)?;
     let family = match Task::by_name(task).map(|t| t.family) {
         Ok(Family::Pickup) => SceneFamily::Pickup,
         Ok(Family::Door) => SceneFamily::Door,
         // A user's own images name no task; they get the Push settings.
         Ok(Family::Push { .. }) | Err(_) => SceneFamily::Push,
     };
-    Ok(match method {
+    match method {
         Method::Wsc => BaselineVae {
             latents: 256,
             beta: if family == SceneFamily::Pickup {
@@ -245,8 +302,8 @@ fn method_defaults(
         },
         Method::Her => run.her.vae.resolve(family),
         Method::Rig => run.rig.vae.resolve(family),
-        Method::SkewFit => run.skewfit.vae.resolve(family),
-    })
+        Method::SkewFit | Method::SkewFitPred => run.skewfit.vae.resolve(family),
+    }
 }
 
 /// The task recorded in a dataset file, if any.
