@@ -212,7 +212,10 @@ mod tests {
         let err = refused(&dir, "method = \"skewfit\"\n[vae]\nonline = false\n");
         assert!(err.contains("online = true"), "{err}");
         let err = refused(&dir, "method = \"skewfit-pred\"\n[vae]\nonline = false\n");
-        assert!(err.contains("skewfit-pred") && err.contains("online"), "{err}");
+        assert!(
+            err.contains("skewfit-pred") && err.contains("online"),
+            "{err}"
+        );
         let err = refused(&dir, "[skewfit-pred]\nweight = 0\n");
         assert!(err.contains("skewfit-pred.weight"), "{err}");
         let err = refused(&dir, "method = \"rgi\"\n");
@@ -220,7 +223,10 @@ mod tests {
         // The same names on command lines.
         assert_eq!("skewfit".parse(), Ok(Method::SkewFit));
         let err = "rgi".parse::<Method>().unwrap_err();
-        assert!(err.contains("wsc, her, rig, skewfit, skewfit-pred"), "{err}");
+        assert!(
+            err.contains("wsc, her, rig, skewfit, skewfit-pred"),
+            "{err}"
+        );
         assert_eq!("skewfit-pred".parse(), Ok(Method::SkewFitPred));
         let err = refused(&dir, "[sac]\ntau = 0\n");
         assert!(err.contains("tau") && err.contains("[sac]"), "{err}");

@@ -115,7 +115,8 @@ impl OnlineVae {
         let (mut loss, reconstruction, kl) = self.vae.loss(&x, self.beta);
         let mut prediction = None;
         if let Some((images, targets)) = &self.labelled {
-            let picks = Tensor::randint(images.size()[0], [x.size()[0]], (Kind::Int64, Device::Cpu));
+            let picks =
+                Tensor::randint(images.size()[0], [x.size()[0]], (Kind::Int64, Device::Cpu));
             let labelled = images
                 .index_select(0, &picks)
                 .permute([0, 3, 1, 2])
@@ -126,7 +127,7 @@ impl OnlineVae {
                 .prediction_loss(&labelled, &targets.index_select(0, &picks))
             {
                 prediction = Some(p.mse.double_value(&[]));
-                loss = loss + p.term;
+                loss = &loss + p.term;
             }
         }
         let step = VaeStep {
@@ -363,7 +364,15 @@ mod tests {
             }),
             ..Default::default()
         };
-        vae::train(&config, &images, Some(&targets), Device::Cpu, dir.path(), |_| {}).unwrap();
+        vae::train(
+            &config,
+            &images,
+            Some(&targets),
+            Device::Cpu,
+            dir.path(),
+            |_| {},
+        )
+        .unwrap();
         tch::manual_seed(1);
         let mut online = OnlineVae::from_pretrained(dir.path(), 1e-3, 1.0).unwrap();
         // Replay batches of other images (no square at all): only the labelled batch teaches the head.
@@ -382,7 +391,9 @@ mod tests {
         let (info, _, _) = vae::load(saved.path()).unwrap();
         assert_eq!(info.config.prediction, config.prediction);
         std::fs::remove_file(dir.path().join(vae::PREDICTION_FILE)).unwrap();
-        let err = OnlineVae::from_pretrained(dir.path(), 1e-3, 1.0).err().unwrap();
+        let err = OnlineVae::from_pretrained(dir.path(), 1e-3, 1.0)
+            .err()
+            .unwrap();
         assert!(err.to_string().contains(vae::PREDICTION_FILE), "{err}");
         // Without a head, no prediction is reported.
         let plain = tempfile::tempdir().unwrap();

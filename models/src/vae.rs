@@ -531,7 +531,7 @@ pub fn train(
             let (mut loss, r, kl_part) = vae.loss(&x, config.beta);
             if let Some(targets) = &all_targets {
                 if let Some(p) = vae.prediction_loss(&x, &targets.index_select(0, &picks)) {
-                    loss = loss + p.term;
+                    loss = &loss + p.term;
                     predicted += p.mse.double_value(&[]);
                 }
             }
@@ -669,9 +669,9 @@ pub fn read_labelled(dir: &Path, k: usize) -> Result<LabelledImages, VaeError> {
         .into_iter()
         .collect();
     let get = |name: &str| {
-        named.get(name).ok_or_else(|| {
-            VaeError::Data(format!("{}: no tensor {name:?}", path.display()))
-        })
+        named
+            .get(name)
+            .ok_or_else(|| VaeError::Data(format!("{}: no tensor {name:?}", path.display())))
     };
     let (images, targets) = (get("images")?, get("targets")?);
     let n = images.size().first().copied().unwrap_or(0);
@@ -905,7 +905,10 @@ mod tests {
                 }
             }
             let mse = sum / 8.0;
-            assert!((loss.mse.double_value(&[]) - mse).abs() < 1e-6, "{likelihood:?}");
+            assert!(
+                (loss.mse.double_value(&[]) - mse).abs() < 1e-6,
+                "{likelihood:?}"
+            );
             let term = loss.term.double_value(&[]);
             assert!(
                 (term - 0.5 * scale * mse).abs() < 1e-4 * (1.0 + term),
@@ -916,7 +919,9 @@ mod tests {
         let vs = nn::VarStore::new(Device::Cpu);
         let plain = Vae::new(vs.root(), 3);
         let x = Tensor::rand([2, 3, 48, 48], (Kind::Float, Device::Cpu));
-        assert!(plain.prediction_loss(&x, &Tensor::zeros([2, 2], (Kind::Float, Device::Cpu))).is_none());
+        assert!(plain
+            .prediction_loss(&x, &Tensor::zeros([2, 2], (Kind::Float, Device::Cpu)))
+            .is_none());
     }
 
     #[test]
@@ -936,13 +941,23 @@ mod tests {
             }),
             ..Default::default()
         };
-        let (_, _, records) =
-            train(&config, &images, Some(&targets), Device::Cpu, dir.path(), |_| {}).unwrap();
+        let (_, _, records) = train(
+            &config,
+            &images,
+            Some(&targets),
+            Device::Cpu,
+            dir.path(),
+            |_| {},
+        )
+        .unwrap();
         let (first, last) = (
             records[0].train_prediction.unwrap(),
             records.last().unwrap().train_prediction.unwrap(),
         );
-        assert!(last < 0.02 && last < 0.3 * first, "prediction MSE {first} -> {last}");
+        assert!(
+            last < 0.02 && last < 0.3 * first,
+            "prediction MSE {first} -> {last}"
+        );
         let (info, _, vae) = load(dir.path()).unwrap();
         assert_eq!(info.config.prediction, config.prediction);
         let predicted = vae
@@ -957,8 +972,14 @@ mod tests {
             / targets.len() as f32;
         assert!(error < 0.03, "the loaded head's MSE {error}");
         let labelled = read_labelled(dir.path(), 2).unwrap();
-        assert_eq!((labelled.images, labelled.targets), (images.clone(), targets.clone()));
-        assert!(read_labelled(dir.path(), 3).unwrap_err().to_string().contains("N x 3"));
+        assert_eq!(
+            (labelled.images, labelled.targets),
+            (images.clone(), targets.clone())
+        );
+        assert!(read_labelled(dir.path(), 3)
+            .unwrap_err()
+            .to_string()
+            .contains("N x 3"));
         let err = train(&config, &images, None, Device::Cpu, dir.path(), |_| {}).unwrap_err();
         assert!(err.to_string().contains("needs 64 targets; got 0"), "{err}");
     }

@@ -1,4 +1,4 @@
-//! `deploy/compose up` as a user runs it, for every method, at a tiny budget: phase 1 (dataset,
+//! `deploy/compose up` as a user runs it, for every method (SkewFit+pred's factor head included), at a tiny budget: phase 1 (dataset,
 //! disentangled encoder, the method's own VAE), the secured phase 2 with the VAE trained online, and
 //! the evaluation, with runs and the phase-1 cache in a temporary folder (`WSC_RUNS`).
 
@@ -72,7 +72,7 @@ fn every_method_runs_from_compose_up_with_the_vae_trained_online() {
     let config = dir.path().join("tiny.toml");
     std::fs::write(&config, CONFIG).unwrap();
     let runs = dir.path().join("runs");
-    for method in ["wsc", "her", "rig", "skewfit"] {
+    for method in ["wsc", "her", "rig", "skewfit", "skewfit-pred"] {
         let log = compose_up(&runs, &config, method);
         let run = runs.join(format!("ci-{method}"));
         let report: serde_json::Value =
@@ -96,7 +96,19 @@ fn every_method_runs_from_compose_up_with_the_vae_trained_online() {
             replay_log.contains("serving a new observation VAE version"),
             "{method}: no VAE version served:\n{replay_log}"
         );
-        if method == "skewfit" {
+        if method == "skewfit-pred" {
+            // The VAE went on learning the labelled factors online, and eval's VAE has the head.
+            assert!(
+                replay_log.contains("factor_mse="),
+                "no factor-head error in the rounds:\n{replay_log}"
+            );
+            let model: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(vae.join("model.json")).unwrap())
+                    .unwrap();
+            let factors = &model["config"]["prediction"]["factors"];
+            assert!(factors.as_array().is_some_and(|f| !f.is_empty()), "{model}");
+        }
+        if method.starts_with("skewfit") {
             assert!(
                 replay_log.contains("Skew-Fit's pool scored"),
                 "no skewed pool:\n{replay_log}"

@@ -64,8 +64,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let run_config = wsc_config::RunConfig::load(args.config.as_deref())?;
     let defaults = method_defaults(args.method, &run_config, &task);
     let (prediction, targets) = if args.method.predicts_factors() {
-        let (prediction, targets) =
-            factor_targets(&data, run_config.skewfit_pred.weight, &path)?;
+        let (prediction, targets) = factor_targets(&data, run_config.skewfit_pred.weight, &path)?;
         (Some(prediction), Some(targets))
     } else {
         (None, None)
