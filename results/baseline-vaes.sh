@@ -6,8 +6,9 @@
 # correlated with it on the held-out eval images) and the final losses with the KL, which is what shows a
 # collapse. Resumable: a finished VAE is skipped. results/baselines.md records a run of it.
 #
-# Usage: [THREADS=N] results/baseline-vaes.sh [EPOCHS] [TASK ...]   (defaults: 20, push1 pickup door;
-# THREADS: torch threads per VAE, default all cores)
+# Usage: [THREADS=N] [VARIANTS="NAME ..."] results/baseline-vaes.sh [EPOCHS] [TASK ...]
+# (defaults: 20, push1 pickup door; THREADS: torch threads per VAE, default all cores; VARIANTS: some of
+# the names below, default all)
 # Writes runs/vae-study/TASK-METHOD-eEPOCHS/ and prints a Markdown table to stdout.
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -27,7 +28,16 @@ variants=(
   "rig:--method rig --likelihood gaussian --beta PAPER_BETA"
   "rig-bernoulli:--method rig --likelihood bernoulli --beta PAPER_BETA"
   "rig-bernoulli-b1:--method rig"
+  "skewfit-pred:--method skewfit-pred"
 )
+if [ -n "${VARIANTS:-}" ]; then
+  chosen=()
+  for variant in "${variants[@]}"; do
+    [[ " $VARIANTS " == *" ${variant%%:*} "* ]] && chosen+=("$variant")
+  done
+  [ ${#chosen[@]} -gt 0 ] || { echo "VARIANTS='$VARIANTS' names none of the variants" >&2; exit 2; }
+  variants=("${chosen[@]}")
+fi
 
 for task in "${tasks[@]}"; do
   data="$study/data-$task"
@@ -72,7 +82,10 @@ for task in tasks:
             "rig": "paper / rlkit reference",
             "rig-bernoulli": "reference, Bernoulli decoder",
             "rig-bernoulli-b1": "**chosen** (the baselines' default)",
+            "skewfit-pred": "chosen + SkewFit+pred's factor head",
         }.get(name, name)
+        if last.get("train_prediction") is not None:
+            shown += f"; head MSE {last['train_prediction']:.4f}"
         print(
             f"| {task} | {label} | {info['latents']} | {info.get('likelihood', 'bernoulli')} | {info['beta']:g} "
             f"| {last['train_loss']:.4g} ({last['train_reconstruction']:.4g}, {last['train_kl']:.3g}) | {shown} |"

@@ -103,6 +103,11 @@ impl OnlineVae {
         self.vae.latents as usize
     }
 
+    /// The factors its head predicts; `None` for a VAE without one.
+    pub fn predicted_factors(&self) -> Option<&[String]> {
+        self.info.config.prediction.as_ref().map(|p| &p.factors[..])
+    }
+
     pub fn likelihood(&self) -> Likelihood {
         self.vae.likelihood
     }

@@ -224,6 +224,11 @@ impl OnlineTraining {
         }
     }
 
+    /// The factors the VAE's head predicts (SkewFit+pred); `None` without a head.
+    pub fn predicted_factors(&self) -> Option<&[String]> {
+        self.trainer.predicted_factors()
+    }
+
     pub fn latents(&self) -> usize {
         self.served.latents()
     }

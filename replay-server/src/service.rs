@@ -94,6 +94,31 @@ pub fn serve(options: &ReplayOptions, shutdown: &Shutdown) -> anyhow::Result<()>
                     );
                 }
             }
+            match (
+                options.method.predicts_factors(),
+                training.predicted_factors(),
+            ) {
+                (true, None) => anyhow::bail!(
+                    "method {} trains a VAE with a factor head, and the VAE in {} has none: train \
+                     it with `wsc vae --method {}`",
+                    options.method,
+                    pretrained.display(),
+                    options.method
+                ),
+                (false, Some(factors)) => anyhow::bail!(
+                    "method {} trains a VAE without a factor head, and the VAE in {} predicts {} \
+                     (SkewFit+pred's): train one with `wsc vae --method {}`",
+                    options.method,
+                    pretrained.display(),
+                    factors.join(", "),
+                    options.method
+                ),
+                (true, Some(factors)) => tracing::info!(
+                    factors = factors.join(", "),
+                    "SkewFit+pred: the VAE's head goes on learning the labelled factors"
+                ),
+                (false, None) => {}
+            }
             if options.method.skews_replay() {
                 let family = online::scene_family(task);
                 let settings = online::SkewSettings {

@@ -204,3 +204,52 @@ fn a_closed_output_pipe_ends_wsc_quietly() {
         out.status
     );
 }
+
+#[test]
+fn a_replay_refuses_a_vae_whose_factor_head_disagrees_with_the_method() {
+    let dir = tempfile::tempdir().unwrap();
+    let phase1 = wsc_tests::Phase1::make(dir.path());
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    let with_head = dir.path().join("vae-skewfit-pred");
+    let data = dir.path().join("data");
+    wsc_tests::wsc(&[
+        "vae",
+        "--method",
+        "skewfit-pred",
+        "--data",
+        &s(&data),
+        "--out",
+        &s(&with_head),
+        "--epochs",
+        "1",
+        "--batches-per-epoch",
+        "1",
+    ]);
+    let refusal = |method: &str, vae: &std::path::Path| {
+        let config = dir.path().join(format!("{method}.toml"));
+        std::fs::write(&config, format!("method = \"{method}\"\n")).unwrap();
+        let out = Command::new(workspace_binary("wsc-replay"))
+            .args(["--insecure", "--connect-timeout", "1", "--config"])
+            .arg(&config)
+            .arg("--vae")
+            .arg(vae)
+            .arg("--state-dir")
+            .arg(dir.path().join(format!("state-{method}")))
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{method} started");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = refusal("skewfit-pred", &phase1.vae);
+    assert!(
+        err.contains("method skewfit-pred trains a VAE with a factor head")
+            && err.contains("has none"),
+        "{err}"
+    );
+    let err = refusal("skewfit", &with_head);
+    assert!(
+        err.contains("method skewfit trains a VAE without a factor head")
+            && err.contains("predicts hand_x, hand_y, obj_x, obj_y"),
+        "{err}"
+    );
+}
