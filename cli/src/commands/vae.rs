@@ -28,7 +28,9 @@ pub struct Args {
     batches_per_epoch: u64,
     /// The method whose observation VAE this is: wsc (the policy's 256-d encoder), or a baseline whose
     /// VAE is also its goal space (her, rig, skewfit: their `[M.vae]` of --config, by default the paper's
-    /// size for the task family with WSC's VAE's decoder and beta). The flags below override it.
+    /// size for the task family with WSC's VAE's decoder and beta). skewfit-pred is skewfit's VAE with a
+    /// head that predicts the dataset's labelled factors (weight `[skewfit-pred] weight`); it needs the
+    /// true factor values in train.npz. The flags below override it.
     #[arg(long, default_value = "wsc")]
     method: wsc_config::method::Method,
     /// Run configuration file whose `[her]`, `[rig]` or `[skewfit]` section sets a baseline's VAE.
