@@ -2,8 +2,9 @@
 //!
 //! WSC's goal space is the disentangled encoder's mean on the indices I, normalised by the z range of
 //! the training images: `(e_i(s) - z_min_i) / (z_max_i - z_min_i)`, so p(Z_I) is Uniform[0, 1]^|I|.
-//! RIG's is the observation VAE's mean, with the VAE prior N(0, I). Either way the policy sees
-//! `[VAE mean of the frame, goal]`.
+//! RIG's is the observation VAE's mean, with the VAE prior N(0, I); SkewFit+DR's goals and achieved
+//! goals are both, the VAE mean first ([`GoalLayout`]). The policy sees `[VAE mean of the frame, goal]`,
+//! with SkewFit+DR's goal cut to its VAE part.
 
 use std::path::Path;
 
@@ -14,7 +15,7 @@ use wsc_models::rank_pairing::{self, images_to_tensor, Encoder};
 use wsc_models::sac::{self, Policy};
 use wsc_models::vae::{self, Vae};
 use wsc_models::weights;
-use wsc_node::method::Method;
+use wsc_node::method::{GoalLayout, Method};
 use wsc_proto::messages::Weights;
 
 #[derive(Debug, thiserror::Error)]
@@ -41,24 +42,32 @@ pub enum AgentError {
     Precision(#[from] wsc_models::cpu::PrecisionError),
 }
 
-/// How a frame becomes an achieved goal.
-enum GoalEncoder {
-    /// WSC: the disentangled encoder's mean on I, normalised by the z range.
-    Disentangled {
-        _vs: nn::VarStore,
-        // Boxed: the encoder's modules are large beside the other variant.
-        encoder: Box<Encoder>,
-        interest: Vec<usize>,
-        z_min: Vec<f32>,
-        z_span: Vec<f32>,
-    },
-    /// RIG: the observation VAE's mean itself.
-    VaeMean,
+/// WSC's goal space: the disentangled encoder's mean on I, normalised by the z range.
+struct Disentangled {
+    _vs: nn::VarStore,
+    encoder: Encoder,
+    interest: Vec<usize>,
+    z_min: Vec<f32>,
+    z_span: Vec<f32>,
+}
+
+impl Disentangled {
+    /// e_I of images `x`, normalised, N x |I|.
+    fn encode(&self, x: &Tensor) -> Tensor {
+        let z = rank_pairing::encode_means(&self.encoder, x);
+        let index =
+            Tensor::from_slice(&self.interest.iter().map(|&i| i as i64).collect::<Vec<_>>());
+        let min = Tensor::from_slice(&self.z_min).unsqueeze(0);
+        let span = Tensor::from_slice(&self.z_span).unsqueeze(0);
+        (z.index_select(1, &index) - min) / span
+    }
 }
 
 pub struct Agent {
     method: Method,
-    goals: GoalEncoder,
+    layout: GoalLayout,
+    /// The disentangled encoder, for the methods whose goals include e_I.
+    disentangled: Option<Disentangled>,
     vae_vs: nn::VarStore,
     vae: Vae,
     /// The version of the VAE weights in `vae`: 0 is the phase-1 VAE.
@@ -70,7 +79,7 @@ pub struct Agent {
 }
 
 /// Loads the disentangled encoder and the z range of I (WSC's goal space).
-fn load_disentangled(task: &Task, dir: &Path) -> Result<GoalEncoder, AgentError> {
+fn load_disentangled(task: &Task, dir: &Path) -> Result<Disentangled, AgentError> {
     let enc_err = |source| AgentError::Encoder {
         dir: dir.display().to_string(),
         source,
@@ -98,9 +107,9 @@ fn load_disentangled(task: &Task, dir: &Path) -> Result<GoalEncoder, AgentError>
         // A degenerate range would divide by zero; such a dimension carries no goal information.
         z_span.push((r.max - r.min).max(1e-6));
     }
-    Ok(GoalEncoder::Disentangled {
+    Ok(Disentangled {
         _vs: vs,
-        encoder: Box::new(encoder),
+        encoder,
         interest,
         z_min,
         z_span,
@@ -109,7 +118,8 @@ fn load_disentangled(task: &Task, dir: &Path) -> Result<GoalEncoder, AgentError>
 
 impl Agent {
     /// Loads the phase-1 outputs the method needs and builds an (untrained) policy of the shape `sac`
-    /// describes. WSC needs the disentangled encoder (`disentangle_dir`); RIG ignores it.
+    /// describes. WSC and SkewFit+DR need the disentangled encoder (`disentangle_dir`); the other
+    /// methods ignore it.
     pub fn load(
         task: &Task,
         method: Method,
@@ -118,33 +128,34 @@ impl Agent {
         sac: &SacConfig,
     ) -> Result<Self, AgentError> {
         wsc_config::method::check(method)?;
-        let goals = if method.goals_in_vae_space() {
-            GoalEncoder::VaeMean
-        } else {
+        let disentangled = if method.uses_disentangled_space() {
             let dir = disentangle_dir.ok_or_else(|| {
-                AgentError::Mismatch(
-                    "WSC needs the disentangled encoder (`wsc disentangle` output)".to_string(),
-                )
+                AgentError::Mismatch(format!(
+                    "{method} needs the disentangled encoder (`wsc disentangle` output)"
+                ))
             })?;
-            load_disentangled(task, dir)?
+            Some(load_disentangled(task, dir)?)
+        } else {
+            None
         };
         let (vae_info, vae_vs, vae) = vae::load(vae_dir).map_err(|source| AgentError::Vae {
             dir: vae_dir.display().to_string(),
             source,
         })?;
         let latent_dim = vae_info.latents;
-        let goal_dim = wsc_node::method::goal_dim(method, task.interest().len(), latent_dim);
+        let layout = GoalLayout::new(method, task.interest().len(), latent_dim);
         let policy_vs = nn::VarStore::new(Device::Cpu);
         let policy = Policy::new(
             &policy_vs.root(),
-            (latent_dim + goal_dim) as i64,
+            (latent_dim + layout.policy_dim()) as i64,
             task.action_dim() as i64,
             sac,
             sac::resolve_precision(sac)?,
         );
         Ok(Self {
             method,
-            goals,
+            layout,
+            disentangled,
             vae_vs,
             vae,
             vae_version: 0,
@@ -159,11 +170,13 @@ impl Agent {
         self.method
     }
 
+    /// Numbers per goal and achieved goal, as episodes carry them.
     pub fn goal_dim(&self) -> usize {
-        match &self.goals {
-            GoalEncoder::Disentangled { interest, .. } => interest.len(),
-            GoalEncoder::VaeMean => self.latent_dim,
-        }
+        self.layout.dim()
+    }
+
+    pub fn goal_layout(&self) -> GoalLayout {
+        self.layout
     }
 
     pub fn latent_dim(&self) -> usize {
@@ -172,30 +185,18 @@ impl Agent {
 
     /// A goal from the method's prior (exploration goals).
     pub fn prior_goal(&self, rng: &mut impl rand::Rng) -> Vec<f32> {
-        wsc_node::method::prior_goal(self.method, self.goal_dim(), rng)
+        self.layout.prior_goal(rng)
     }
 
     /// The VAE mean and the achieved goal of each of `images` (N x 48 x 48 x 3).
     pub fn observe_many(&self, images: &[u8]) -> (Vec<f32>, Vec<f32>) {
         let x = images_to_tensor(images, Device::Cpu);
-        let latents = to_vec(&vae::encode_means(&self.vae, &x));
-        let achieved = match &self.goals {
-            GoalEncoder::Disentangled {
-                encoder,
-                interest,
-                z_min,
-                z_span,
-                ..
-            } => {
-                let z = rank_pairing::encode_means(encoder, &x);
-                let index =
-                    Tensor::from_slice(&interest.iter().map(|&i| i as i64).collect::<Vec<_>>());
-                let z_i = z.index_select(1, &index);
-                let min = Tensor::from_slice(z_min).unsqueeze(0);
-                let span = Tensor::from_slice(z_span).unsqueeze(0);
-                to_vec(&((z_i - min) / span))
-            }
-            GoalEncoder::VaeMean => latents.clone(),
+        let means = vae::encode_means(&self.vae, &x);
+        let latents = to_vec(&means);
+        let achieved = match (&self.disentangled, self.layout.vae > 0) {
+            (Some(d), true) => to_vec(&Tensor::cat(&[means, d.encode(&x)], 1)),
+            (Some(d), false) => to_vec(&d.encode(&x)),
+            (None, _) => latents.clone(),
         };
         (latents, achieved)
     }
@@ -205,8 +206,10 @@ impl Agent {
         self.observe_many(image)
     }
 
-    /// The policy's action for one observation latent and goal.
+    /// The policy's action for one observation latent and goal (the policy sees the goal's first
+    /// [`GoalLayout::policy_dim`] numbers).
     pub fn act(&self, latent: &[f32], goal: &[f32], deterministic: bool) -> Vec<f32> {
+        let goal = &goal[..self.layout.policy_dim().min(goal.len())];
         let input =
             Tensor::cat(&[Tensor::from_slice(latent), Tensor::from_slice(goal)], 0).unsqueeze(0);
         to_vec(&self.policy.act(&input, deterministic))

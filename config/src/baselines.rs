@@ -1,4 +1,4 @@
-//! The baselines' own sections, `[her]`, `[rig]`, `[skewfit]` and `[skewfit-pred]`: each method's observation VAE (which is
+//! The baselines' own sections, `[her]`, `[rig]`, `[skewfit]`, `[skewfit-pred]` and `[skewfit-dr]`: each method's observation VAE (which is
 //! also its goal space; `[M.vae]`) as rlkit's examples configure it for the task family, and Skew-Fit's skew. Only
 //! the section of the run's `method` is read; the goal-relabelling mix of every method is
 //! `[replay.relabel]`, whose unset prior fraction is the method's own (`wsc_replay::relabel`).
@@ -164,6 +164,38 @@ impl FactorPredictionConfig {
     }
 }
 
+/// `[skewfit-dr]`: SkewFit+DR's reward, -||e_I(s') - g_I|| - alpha ||z(s') - z_g||. Everything else
+/// is `[skewfit]`'s, except that its goals are always replay images (a goal needs both encodings of
+/// one image, which no prior gives).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SkewFitDrConfig {
+    /// alpha, the VAE distance's weight; unset: the paper's table (`wsc-neurips2020.tex`, "alpha^DR"):
+    /// 1 on push1, push2, pushlights1 and pushlights2, 0 on push3 and pushlights3. The paper ran no
+    /// SkewFit+DR on Pickup or Door; they take 1, the value it chose for most tasks.
+    pub vae_reward_weight: Option<f64>,
+}
+
+impl SkewFitDrConfig {
+    /// alpha for the task called `task`.
+    pub fn vae_reward_weight(&self, task: &str) -> f64 {
+        self.vae_reward_weight.unwrap_or(match task {
+            "push3" | "pushlights3" => 0.0,
+            _ => 1.0,
+        })
+    }
+
+    pub fn validate(&self) -> Result<(), InvalidBaseline> {
+        if let Some(w) = self
+            .vae_reward_weight
+            .filter(|w| !(w.is_finite() && *w >= 0.0))
+        {
+            return Err(InvalidBaseline::VaeRewardWeight(w));
+        }
+        Ok(())
+    }
+}
+
 /// Skew-Fit's goal distribution, `[skewfit] goals`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -247,6 +279,8 @@ pub enum InvalidBaseline {
     SkewWithoutOnlineVae(&'static str),
     #[error("skewfit-pred.weight is {0}; the prediction loss's weight must be finite and above 0")]
     PredictionWeight(f64),
+    #[error("skewfit-dr.vae_reward_weight is {0}; it must be finite and at least 0")]
+    VaeRewardWeight(f64),
 }
 
 impl VaeGoalsConfig {
@@ -339,6 +373,27 @@ mod tests {
             Err(InvalidBaseline::PredictionWeight(-1.0))
         );
         assert_eq!(FactorPredictionConfig::default().validate(), Ok(()));
+        let dr = SkewFitDrConfig::default();
+        assert_eq!(
+            [
+                "push1",
+                "push2",
+                "pushlights2",
+                "push3",
+                "pushlights3",
+                "door"
+            ]
+            .map(|t| dr.vae_reward_weight(t)),
+            [1.0, 1.0, 1.0, 0.0, 0.0, 1.0]
+        );
+        let set = SkewFitDrConfig {
+            vae_reward_weight: Some(0.5),
+        };
+        assert_eq!(set.vae_reward_weight("push3"), 0.5);
+        let bad = SkewFitDrConfig {
+            vae_reward_weight: Some(-1.0),
+        };
+        assert_eq!(bad.validate(), Err(InvalidBaseline::VaeRewardWeight(-1.0)));
         assert_eq!("gaussian".parse(), Ok(Likelihood::Gaussian));
         assert!("normal"
             .parse::<Likelihood>()

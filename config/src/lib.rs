@@ -9,7 +9,8 @@
 //! either.
 //!
 //! * [`actor`], [`replay`], [`learner`], [`sac`], [`vae`]: the sections; [`baselines`]: `[her]`,
-//!   `[rig]`, `[skewfit]` and `[skewfit-pred]`, each baseline's own VAE, skew and prediction loss.
+//!   `[rig]`, `[skewfit]`, `[skewfit-pred]` and `[skewfit-dr]`, each baseline's own VAE, skew,
+//!   prediction loss and reward.
 //! * [`method`]: the methods this build trains.
 //! * [`precision`]: the arithmetic a user asks for, resolved per CPU by `wsc_models::cpu`.
 //! * [`device`]: CPU or CUDA GPU for the trainers, resolved where they run by `wsc_models::device`.
@@ -31,7 +32,7 @@ pub mod seconds;
 pub mod vae;
 
 use actor::ActorConfig;
-use baselines::{FactorPredictionConfig, SkewFitConfig, VaeGoalsConfig};
+use baselines::{FactorPredictionConfig, SkewFitConfig, SkewFitDrConfig, VaeGoalsConfig};
 use learner::LearnerConfig;
 use method::Method;
 use replay::ReplayConfig;
@@ -56,6 +57,8 @@ pub struct RunConfig {
     pub skewfit: SkewFitConfig,
     #[serde(rename = "skewfit-pred")]
     pub skewfit_pred: FactorPredictionConfig,
+    #[serde(rename = "skewfit-dr")]
+    pub skewfit_dr: SkewFitDrConfig,
 }
 
 impl Default for RunConfig {
@@ -71,6 +74,7 @@ impl Default for RunConfig {
             rig: VaeGoalsConfig::default(),
             skewfit: SkewFitConfig::default(),
             skewfit_pred: FactorPredictionConfig::default(),
+            skewfit_dr: SkewFitDrConfig::default(),
         }
     }
 }
@@ -137,6 +141,7 @@ impl RunConfig {
         config.rig.validate("rig")?;
         config.skewfit.validate()?;
         config.skewfit_pred.validate()?;
+        config.skewfit_dr.validate()?;
         if config.method.skews_replay() && !config.vae.online {
             return Err(
                 baselines::InvalidBaseline::SkewWithoutOnlineVae(config.method.name()).into(),
@@ -218,13 +223,15 @@ mod tests {
         );
         let err = refused(&dir, "[skewfit-pred]\nweight = 0\n");
         assert!(err.contains("skewfit-pred.weight"), "{err}");
+        let err = refused(&dir, "[skewfit-dr]\nvae_reward_weight = -1\n");
+        assert!(err.contains("skewfit-dr.vae_reward_weight"), "{err}");
         let err = refused(&dir, "method = \"rgi\"\n");
         assert!(err.contains("rgi"), "{err}");
         // The same names on command lines.
         assert_eq!("skewfit".parse(), Ok(Method::SkewFit));
         let err = "rgi".parse::<Method>().unwrap_err();
         assert!(
-            err.contains("wsc, her, rig, skewfit, skewfit-pred"),
+            err.contains("wsc, her, rig, skewfit, skewfit-pred, skewfit-dr"),
             "{err}"
         );
         assert_eq!("skewfit-pred".parse(), Ok(Method::SkewFitPred));

@@ -1,15 +1,16 @@
 //! The methods this build can train. The method itself, `method = "wsc"` (the default), `"her"`,
-//! `"rig"`, `"skewfit"` or `"skewfit-pred"`, is the wire protocol's `SampleKind`: every process of a run must agree on it.
+//! `"rig"`, `"skewfit"`, `"skewfit-pred"` or `"skewfit-dr"`, is the wire protocol's `SampleKind`: every process of a run must agree on it.
 
 pub use wsc_proto::messages::SampleKind as Method;
 
 /// The methods this build can train.
-pub const SUPPORTED: [Method; 5] = [
+pub const SUPPORTED: [Method; 6] = [
     Method::Wsc,
     Method::Her,
     Method::Rig,
     Method::SkewFit,
     Method::SkewFitPred,
+    Method::SkewFitDr,
 ];
 
 /// A method this build cannot train.

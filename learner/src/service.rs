@@ -48,7 +48,10 @@ pub fn serve(options: &LearnerOptions, shutdown: &Shutdown) -> anyhow::Result<()
     let (vae_info, _, _) = wsc_models::vae::load(&options.vae)
         .with_context(|| format!("reading the observation VAE in {}", options.vae.display()))?;
     let method = options.method;
-    let goal_dim = wsc_node::method::goal_dim(method, task.interest().len(), vae_info.latents);
+    // The policy's part of the goal: SkewFit+DR's batches carry only the VAE part.
+    let goal_dim =
+        wsc_node::method::GoalLayout::new(method, task.interest().len(), vae_info.latents)
+            .policy_dim();
     let input_dim = (vae_info.latents + goal_dim) as i64;
     tracing::info!(%method, input_dim, "policy input: VAE latents and goal");
     let action_dim = task.action_dim() as i64;

@@ -137,16 +137,21 @@ pub enum SampleKind {
     /// factors' exact values from its encoder mean, an auxiliary loss on the weak-label dataset.
     #[serde(rename = "skewfit-pred")]
     SkewFitPred,
+    /// SkewFit+DR (the paper's figure 6): SkewFit's goals in VAE space, rewarded in the disentangled
+    /// space, -||e_I(s') - g_I|| - alpha ||z(s') - z_g||. Its goals carry both encodings of one image.
+    #[serde(rename = "skewfit-dr")]
+    SkewFitDr,
 }
 
 impl SampleKind {
     /// Every method the protocol names.
-    pub const ALL: [SampleKind; 5] = [
+    pub const ALL: [SampleKind; 6] = [
         Self::Wsc,
         Self::Her,
         Self::Rig,
         Self::SkewFit,
         Self::SkewFitPred,
+        Self::SkewFitDr,
     ];
 
     pub fn name(self) -> &'static str {
@@ -156,12 +161,13 @@ impl SampleKind {
             Self::Rig => "rig",
             Self::SkewFit => "skewfit",
             Self::SkewFitPred => "skewfit-pred",
+            Self::SkewFitDr => "skewfit-dr",
         }
     }
 
     /// Whether the VAE trains on, and goals come from, replay images weighted by p(x)^alpha.
     pub fn skews_replay(self) -> bool {
-        matches!(self, Self::SkewFit | Self::SkewFitPred)
+        matches!(self, Self::SkewFit | Self::SkewFitPred | Self::SkewFitDr)
     }
 
     /// Whether the observation VAE also learns to predict the labelled factors.
@@ -169,9 +175,15 @@ impl SampleKind {
         self == Self::SkewFitPred
     }
 
-    /// Whether goals live in the observation VAE's latent space (every method but WSC).
+    /// Whether the policy's goals live in the observation VAE's latent space (every method but WSC).
     pub fn goals_in_vae_space(self) -> bool {
         self != Self::Wsc
+    }
+
+    /// Whether goals, achieved goals and rewards include the normalised disentangled encoding e_I
+    /// (WSC, and SkewFit+DR beside its VAE latents).
+    pub fn uses_disentangled_space(self) -> bool {
+        matches!(self, Self::Wsc | Self::SkewFitDr)
     }
 }
 

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use wsc_config::baselines::SkewFitConfig;
+use wsc_config::baselines::{SkewFitConfig, SkewFitDrConfig};
 use wsc_config::replay::ReplayConfig;
 use wsc_config::vae::OnlineVaeConfig;
 use wsc_node::method::Method;
@@ -25,6 +25,8 @@ pub struct ReplayOptions {
     /// refused. `None`: not checked.
     pub latent_dim: Option<u32>,
     pub replay: ReplayConfig,
+    /// SkewFit+DR's reward (`[skewfit-dr]`), read when the method is SkewFit+DR.
+    pub skewfit_dr: SkewFitDrConfig,
     /// The observation VAE to train online, when the run does (`[vae] online`).
     pub online_vae: Option<OnlineVaeOptions>,
     pub network: NetworkArgs,

@@ -73,6 +73,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         method: run.method,
         latent_dim: args.latent_dim,
         replay: run.replay,
+        skewfit_dr: run.skewfit_dr,
         online_vae,
         network: args.network,
     };

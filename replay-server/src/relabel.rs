@@ -16,7 +16,7 @@
 use rand::Rng;
 use wsc_config::method::{self as supported, UnsupportedMethod};
 use wsc_config::replay::RelabelConfig;
-use wsc_node::method::{self, Method};
+use wsc_node::method::{GoalLayout, Method};
 use wsc_proto::messages::{TransitionBatch, IMAGE_BYTES};
 use wsc_tasks::Task;
 
@@ -52,7 +52,7 @@ pub fn default_prior_fraction(method: Method, task: &Task) -> f32 {
         Method::Her => 0.0,
         // rlkit's Skew-Fit examples relabel half the batch with env goals (fraction_goals_env_goals
         // 0.5), and rlkit's RIG is Skew-Fit at skew power 0 with goals from the VAE prior.
-        Method::Rig | Method::SkewFit | Method::SkewFitPred => 0.5,
+        Method::Rig | Method::SkewFit | Method::SkewFitPred | Method::SkewFitDr => 0.5,
     }
 }
 
@@ -63,6 +63,8 @@ pub struct Relabeller {
     prior: f32,
     /// Prior goals are latents of replay images instead of draws from the method's prior.
     prior_from_replay: bool,
+    /// SkewFit+DR's alpha, the VAE distance's weight in its reward.
+    vae_reward_weight: f32,
 }
 
 impl Relabeller {
@@ -87,8 +89,16 @@ impl Relabeller {
             method,
             rollout,
             prior,
-            prior_from_replay: false,
+            // A SkewFit+DR goal needs both encodings of one image, which only the replay has.
+            prior_from_replay: method == Method::SkewFitDr,
+            vae_reward_weight: 1.0,
         })
+    }
+
+    /// SkewFit+DR's alpha (`[skewfit-dr] vae_reward_weight`); the other methods' rewards have no
+    /// such weight.
+    pub fn set_vae_reward_weight(&mut self, alpha: f32) {
+        self.vae_reward_weight = alpha;
     }
 
     /// Prior goals become next-observation latents of stored transitions: drawn from `skew` when
@@ -123,23 +133,29 @@ impl Relabeller {
     }
 
     /// The achieved goal of a stored next observation drawn from `skew` (uniformly without one): the
-    /// image the transition reached, as the served VAE encodes it. `store` must not be empty.
-    pub fn replay_goal<'a>(
+    /// image the transition reached, as the served VAE encodes it, appended to `out`. `store` must
+    /// not be empty.
+    pub fn extend_with_replay_goal(
         &self,
-        store: &'a EpisodeStore,
+        store: &EpisodeStore,
         skew: Option<&SkewPool>,
         rng: &mut impl Rng,
-    ) -> &'a [f32] {
+        out: &mut Vec<f32>,
+    ) {
         let at = skew
             .and_then(|pool| skewed_transition(pool, store, rng))
             .unwrap_or_else(|| ready(store, store.transitions(), rng));
-        let g = at.episode.goal_dim as usize;
-        let achieved = if self.method.goals_in_vae_space() {
-            at.latents
-        } else {
-            &at.episode.achieved[..]
-        };
-        &achieved[(at.step + 1) * g..(at.step + 2) * g]
+        self.extend_with_achieved(&at, at.step + 1, out);
+    }
+
+    /// The achieved goal of step `k` of `at`'s episode, appended to `out`: the served VAE's latents
+    /// for the VAE part, the actor's e_I for the disentangled part ([`GoalLayout`]).
+    fn extend_with_achieved(&self, at: &Located, k: usize, out: &mut Vec<f32>) {
+        let e = at.episode;
+        let (g, l) = (e.goal_dim as usize, e.latent_dim as usize);
+        let layout = GoalLayout::of_stored(self.method, g, l);
+        out.extend_from_slice(&at.latents[k * l..k * l + layout.vae]);
+        out.extend_from_slice(&e.achieved[(k + 1) * g - layout.disentangled..(k + 1) * g]);
     }
 
     /// Draws `batch` transitions uniformly from `store` (which must not be empty) and relabels them;
@@ -155,12 +171,14 @@ impl Relabeller {
         counts: &mut [u64; 3],
     ) -> TransitionBatch {
         let shapes = store.shapes().expect("sampling needs at least one episode");
-        let (n, a, g, l) = (
+        let (n, a, l) = (
             batch as usize,
             shapes.action_dim as usize,
-            shapes.goal_dim as usize,
             shapes.latent_dim as usize,
         );
+        let layout = GoalLayout::of_stored(self.method, shapes.goal_dim as usize, l);
+        // The batch's goals are the policy's part of each goal; the reward sees all of it.
+        let g = layout.policy_dim();
         let image_bytes = if with_images { n * IMAGE_BYTES } else { 0 };
         let mut out = TransitionBatch {
             batch_size: batch,
@@ -180,41 +198,30 @@ impl Relabeller {
             vae_newest: store.next_version().unwrap_or(store.served_version()),
         };
         let total = store.transitions();
-        // The VAE-space methods' achieved goals are the observation latents, at the served version.
-        let vae_goals = self.method.goals_in_vae_space();
+        let (mut goal, mut achieved_next) = (Vec::new(), Vec::new());
         for _ in 0..n {
-            let Located {
-                episode: e,
-                latents,
-                step: t,
-            } = ready(store, total, rng);
-            let achieved = if vae_goals { latents } else { &e.achieved[..] };
+            let at = ready(store, total, rng);
+            let (e, latents, t) = (at.episode, at.latents, at.step);
             let steps = e.steps as usize;
             let source = self.source(rng);
             counts[source as usize] += 1;
-            let goal_start = out.goals.len();
+            goal.clear();
             match source {
-                GoalSource::Rollout => out.goals.extend_from_slice(&e.goal),
+                GoalSource::Rollout => goal.extend_from_slice(&e.goal),
                 GoalSource::Prior if self.prior_from_replay => {
-                    out.goals
-                        .extend_from_slice(self.replay_goal(store, skew, rng));
+                    self.extend_with_replay_goal(store, skew, rng, &mut goal);
                 }
-                GoalSource::Prior => {
-                    method::extend_with_prior_goal(self.method, g, rng, &mut out.goals)
-                }
+                GoalSource::Prior => layout.extend_with_prior_goal(rng, &mut goal),
                 GoalSource::Future => {
                     let k = rng.gen_range(t + 1..=steps);
-                    out.goals.extend_from_slice(&achieved[k * g..(k + 1) * g]);
+                    self.extend_with_achieved(&at, k, &mut goal);
                 }
             }
-            let achieved_next = &achieved[(t + 1) * g..(t + 2) * g];
-            let distance = out.goals[goal_start..]
-                .iter()
-                .zip(achieved_next)
-                .map(|(z, x)| (z - x) * (z - x))
-                .sum::<f32>()
-                .sqrt();
-            out.rewards.push(-distance);
+            achieved_next.clear();
+            self.extend_with_achieved(&at, t + 1, &mut achieved_next);
+            out.rewards
+                .push(layout.reward(&goal, &achieved_next, self.vae_reward_weight));
+            out.goals.extend_from_slice(&goal[..g]);
             out.actions
                 .extend_from_slice(&e.actions[t * a..(t + 1) * a]);
             out.observation_latents
@@ -385,6 +392,78 @@ print(json.dumps([float(x) for x in -np.linalg.norm(z_next - goals, axis=1)]))
                 );
             }
         }
+    }
+
+    /// SkewFit+DR: the batch carries the VAE part of each goal, and the reward is
+    /// -||e_I(s') - g_I|| - alpha ||z(s') - z_g|| on the whole goal, which the test finds again from
+    /// its VAE part (every stored latent is a distinct random draw) and hands to NumPy.
+    #[test]
+    fn skewfit_dr_rewards_both_spaces_and_its_goals_are_replay_images() {
+        let task = Task::by_name("push1").unwrap();
+        let mut r = Relabeller::new(&RelabelConfig::default(), task, Method::SkewFitDr).unwrap();
+        assert_eq!(r.fractions(), (0.2, 0.5, 0.3));
+        assert!(
+            r.goals_from_replay(),
+            "a DR goal needs both encodings of one image"
+        );
+        r.set_vae_reward_weight(0.5);
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        let mut store = EpisodeStore::new(10_000);
+        // Full rows [z (3) ; e_I (2)] by their VAE part.
+        let mut full: Vec<Vec<f32>> = Vec::new();
+        for i in 0..6 {
+            let mut e = vae_episode(i, 20, &mut rng);
+            e.goal_dim = 5;
+            e.goal = (0..5).map(|_| rng.gen_range(-2.0..2.0)).collect();
+            full.push(e.goal.clone());
+            e.achieved = e
+                .observation_latents
+                .chunks(3)
+                .flat_map(|z| {
+                    let e_i = [rng.gen::<f32>(), rng.gen::<f32>()];
+                    full.push([z, &e_i[..]].concat());
+                    // The actor's own VAE part is stale once the replay re-encodes; the replay
+                    // must use its served latents, so the stored copy here is wrong on purpose.
+                    [z[0] + 9.0, z[1] + 9.0, z[2] + 9.0, e_i[0], e_i[1]]
+                })
+                .collect();
+            store.insert(e).unwrap();
+        }
+        let find = |vae: &[f32]| -> Vec<f32> {
+            full.iter()
+                .find(|row| row[..3] == vae[..])
+                .unwrap_or_else(|| panic!("{vae:?} is no stored latent or rollout goal"))
+                .clone()
+        };
+        let b = r.sample(&store, None, 3000, false, &mut rng, &mut [0; 3]);
+        assert_eq!((b.goal_dim, b.goals.len()), (3, 3000 * 3));
+        let goals: Vec<f32> = b.goals.chunks(3).flat_map(find).collect();
+        let achieved: Vec<f32> = b
+            .next_observation_latents
+            .chunks(3)
+            .flat_map(find)
+            .collect();
+        let script = r#"
+import json, sys
+import numpy as np
+d = json.load(sys.stdin)
+g = np.array(d["goals"], dtype=np.float64).reshape(-1, 5)
+a = np.array(d["achieved"], dtype=np.float64).reshape(-1, 5)
+r = -np.linalg.norm(a[:, 3:] - g[:, 3:], axis=1) - 0.5 * np.linalg.norm(a[:, :3] - g[:, :3], axis=1)
+print(json.dumps([float(x) for x in r]))
+"#;
+        let input = serde_json::json!({"goals": goals, "achieved": achieved});
+        let want = crate::numpy_check::floats(&crate::numpy_check::run(script, &input));
+        for (i, (&got, &want)) in b.rewards.iter().zip(&want).enumerate() {
+            assert!(
+                (f64::from(got) - want).abs() < 1e-5,
+                "transition {i}: reward {got}, numpy {want}"
+            );
+        }
+        // Replay goals for the actors carry both parts of one stored image.
+        let mut goal = Vec::new();
+        r.extend_with_replay_goal(&store, None, &mut rng, &mut goal);
+        assert_eq!(goal, find(&goal[..3]));
     }
 
     #[test]

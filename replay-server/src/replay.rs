@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use wsc_node::method::Method;
+use wsc_node::method::{GoalLayout, Method};
 use wsc_proto::messages::{Admission, Episode, SampleReply, SampleRequest};
 use wsc_proto::stats::{GoalSourceFractions, OnlineVaeStats, PolicyLag, ReplayStats};
 use wsc_proto::PROTOCOL_VERSION;
@@ -131,6 +131,11 @@ impl Replay {
         self.relabeller.take_prior_goals_from_replay();
     }
 
+    /// SkewFit+DR's alpha.
+    pub fn set_vae_reward_weight(&mut self, alpha: f32) {
+        self.relabeller.set_vae_reward_weight(alpha);
+    }
+
     pub(crate) fn skew_pool(&self) -> Option<&SkewPool> {
         self.skew_pool.as_ref()
     }
@@ -219,12 +224,14 @@ impl Replay {
                 e.task, e.actor.id, self.task.name
             ));
         }
-        // WSC goals have |I| numbers; RIG goals are VAE means, as long as the observation latents.
-        let goal_dim = if self.method.goals_in_vae_space() {
-            e.latent_dim as usize
-        } else {
-            self.task.interest().len()
-        };
+        // WSC goals have |I| numbers; RIG goals are VAE means, as long as the observation latents;
+        // SkewFit+DR's are both.
+        let goal_dim = GoalLayout::new(
+            self.method,
+            self.task.interest().len(),
+            e.latent_dim as usize,
+        )
+        .dim();
         if e.goal_dim as usize != goal_dim {
             self.counters.bad_messages += 1;
             return Insert::Refused(format!(
@@ -361,10 +368,10 @@ impl Replay {
         let encoded = stored > 0 && self.store.unencoded_transitions() * 2 <= stored;
         if admission.admitted && self.relabeller.goals_from_replay() && encoded {
             let skew = refreshed(&mut self.skew_pool, &self.store);
-            let goal = self
-                .relabeller
-                .replay_goal(&self.store, skew, &mut self.rng);
-            admission.replay_goal = Some(goal.to_vec());
+            let mut goal = Vec::new();
+            self.relabeller
+                .extend_with_replay_goal(&self.store, skew, &mut self.rng, &mut goal);
+            admission.replay_goal = Some(goal);
         }
         admission
     }

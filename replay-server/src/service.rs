@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use wsc_node::declare::declared;
 use wsc_node::log_limit::LogLimit;
+use wsc_node::method::Method;
 use wsc_node::network::Mode;
 use wsc_node::periodic::PeriodicCheckpoint;
 use wsc_node::shutdown::Shutdown;
@@ -59,6 +60,14 @@ pub fn serve(options: &ReplayOptions, shutdown: &Shutdown) -> anyhow::Result<()>
     let task = Task::by_name(&options.task)?;
     let topics = Topics::new(&options.run)?;
     let mut replay = Replay::new(task, options.method, options.replay.clone())?;
+    if options.method == Method::SkewFitDr {
+        let alpha = options.skewfit_dr.vae_reward_weight(task.name);
+        tracing::info!(
+            alpha,
+            "SkewFit+DR: reward -||e_I(s') - g_I|| - alpha ||z(s') - z_g||, goals from the replay"
+        );
+        replay.set_vae_reward_weight(alpha as f32);
+    }
     match options.latent_dim {
         Some(latents) => replay.expect_latent_dim(latents),
         None => tracing::warn!(

@@ -72,7 +72,7 @@ fn every_method_runs_from_compose_up_with_the_vae_trained_online() {
     let config = dir.path().join("tiny.toml");
     std::fs::write(&config, CONFIG).unwrap();
     let runs = dir.path().join("runs");
-    for method in ["wsc", "her", "rig", "skewfit", "skewfit-pred"] {
+    for method in ["wsc", "her", "rig", "skewfit", "skewfit-pred", "skewfit-dr"] {
         let log = compose_up(&runs, &config, method);
         let run = runs.join(format!("ci-{method}"));
         let report: serde_json::Value =

@@ -86,6 +86,7 @@ fn method_label(method: Method) -> &'static str {
         Method::Rig => "RIG",
         Method::SkewFit => "SkewFit",
         Method::SkewFitPred => "SkewFit+pred",
+        Method::SkewFitDr => "SkewFit+DR",
     }
 }
 

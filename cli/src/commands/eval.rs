@@ -116,11 +116,12 @@ fn evaluate(
     factors: &[f32],
     k: usize,
     n: usize,
+    vae_reward_weight: f32,
 ) -> anyhow::Result<Evaluation> {
     let bytes = wsc_proto::messages::IMAGE_BYTES;
     let (mut finals, mut means, mut initial) = (Vec::new(), Vec::new(), 0.0);
     let mut distances = Vec::new();
-    let g = agent.goal_dim();
+    let (g, layout) = (agent.goal_dim(), agent.goal_layout());
     for i in 0..n {
         let (_, latent) = agent.observe(&images[i * bytes..(i + 1) * bytes]);
         let goal = Goal {
@@ -138,13 +139,9 @@ fn evaluate(
         ));
         if let Some(goal_factors) = r.goal.factors.as_deref() {
             for t in 0..=r.steps {
+                // The distance the reward is the negative of.
                 let achieved = &r.achieved[t * g..(t + 1) * g];
-                let latent = achieved
-                    .iter()
-                    .zip(&r.goal.latent)
-                    .map(|(a, b)| f64::from(a - b).powi(2))
-                    .sum::<f64>()
-                    .sqrt();
+                let latent = -f64::from(layout.reward(&r.goal.latent, achieved, vae_reward_weight));
                 let factors = &r.factors[t * k..(t + 1) * k];
                 let truth = wsc_envs::env::goal_distance(env.task(), factors, goal_factors);
                 distances.push((f64::from(truth), latent));
@@ -171,7 +168,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     super::set_torch_threads(args.threads);
     let info = RunInfo::load(&args.run)?;
     let task = Task::by_name(&info.task)?;
-    let RunConfig { sac, method, .. } = RunConfig::load(info.config.as_deref())?;
+    let RunConfig {
+        sac,
+        method,
+        skewfit_dr,
+        ..
+    } = RunConfig::load(info.config.as_deref())?;
+    let alpha = skewfit_dr.vae_reward_weight(task.name) as f32;
     let checkpoint = info.learner.join("checkpoint");
     let state = wsc_learner::checkpoint::read_state(&info.learner)?.with_context(|| {
         format!(
@@ -200,7 +203,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut agent = Agent::load(task, method, Some(&info.disentangle), &info.vae, &sac)?;
     let untrained = if args.untrained_reference {
         tracing::info!("evaluating an untrained policy on {} goals", args.goals);
-        Some(evaluate(&mut env, &agent, &goals.images, goal_factors, k, args.goals)?.scores)
+        Some(
+            evaluate(
+                &mut env,
+                &agent,
+                &goals.images,
+                goal_factors,
+                k,
+                args.goals,
+                alpha,
+            )?
+            .scores,
+        )
     } else {
         None
     };
@@ -213,7 +227,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "evaluating the trained policy on {} goals",
         args.goals
     );
-    let evaluation = evaluate(&mut env, &agent, &goals.images, goal_factors, k, args.goals)?;
+    let evaluation = evaluate(
+        &mut env,
+        &agent,
+        &goals.images,
+        goal_factors,
+        k,
+        args.goals,
+        alpha,
+    )?;
     let (trained, initial) = (evaluation.scores, evaluation.initial);
     let latent_vs_true = super::latent_vs_true::summarise(&evaluation.distances);
     if let Some(l) = &latent_vs_true {

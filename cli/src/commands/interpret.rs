@@ -276,10 +276,11 @@ pub fn study(
     let specs = task.factors();
     let k = specs.len();
     let sweep = if agent.method().goals_in_vae_space() {
-        let (_, achieved) = agent.observe_many(goal_images.images);
+        // The VAE means, the policy's goal space (SkewFit+DR's goals carry e_I after them, unseen).
+        let (latents, _) = agent.observe_many(goal_images.images);
         Sweep::vae(
-            &achieved,
-            agent.goal_dim(),
+            &latents,
+            agent.latent_dim(),
             goal_images.factors,
             k,
             [interest[0], interest[1]],

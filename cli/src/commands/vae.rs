@@ -278,7 +278,7 @@ fn factor_targets(
 
 /// The VAE a method trains by default on a dataset of `task`: WSC's observation encoder, or the
 /// baseline's own from its section of the run file (defaults per family when there is none).
-/// SkewFit+pred's is SkewFit's.
+/// SkewFit+pred's and SkewFit+DR's are SkewFit's.
 fn method_defaults(
     method: wsc_config::method::Method,
     run: &wsc_config::RunConfig,
@@ -303,7 +303,9 @@ fn method_defaults(
         },
         Method::Her => run.her.vae.resolve(family),
         Method::Rig => run.rig.vae.resolve(family),
-        Method::SkewFit | Method::SkewFitPred => run.skewfit.vae.resolve(family),
+        Method::SkewFit | Method::SkewFitPred | Method::SkewFitDr => {
+            run.skewfit.vae.resolve(family)
+        }
     }
 }
 

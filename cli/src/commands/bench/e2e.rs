@@ -435,6 +435,7 @@ fn measure_one(
         method: run_config.method,
         latent_dim: Some(wsc_models::vae::read_info(&p1.join("vae"))?.latents as u32),
         replay: run_config.replay.clone(),
+        skewfit_dr: run_config.skewfit_dr.clone(),
         online_vae: None,
         network: network.clone(),
     };
