@@ -108,6 +108,12 @@ fn every_method_runs_from_compose_up_with_the_vae_trained_online() {
             let factors = &model["config"]["prediction"]["factors"];
             assert!(factors.as_array().is_some_and(|f| !f.is_empty()), "{model}");
         }
+        if method == "skewfit-dr" {
+            assert!(
+                replay_log.contains("SkewFit+DR: reward") && replay_log.contains("alpha=1"),
+                "no disentangled reward:\n{replay_log}"
+            );
+        }
         if method.starts_with("skewfit") {
             assert!(
                 replay_log.contains("Skew-Fit's pool scored"),
