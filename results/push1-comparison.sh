@@ -7,7 +7,8 @@
 # deploy/compose resumes its processes from their checkpoints. Run it, commit what it wrote, repeat.
 #
 # Usage: [BUDGET=50000] [RUNS=N] results/push1-comparison.sh [METHOD ...]
-#   METHOD: wsc her rig skewfit (default: all four, seed by seed so a partial grid has every method)
+#   METHOD: wsc her rig skewfit (default: all four, seed by seed so a partial grid has every method);
+#           skewfit-pred and skewfit-dr when named
 #   RUNS:   stop after this many finished runs (default: the whole grid)
 # Writes runs/push1-cmp-METHOD-sSEED/ and results/push1-comparison/METHOD-sSEED.json (the run's
 # eval.json with the CPU and the commit), then, once any runs are finished, curves.png and curves.json
