@@ -201,20 +201,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let mut env = Env::new(task)?;
     let mut agent = Agent::load(task, method, Some(&info.disentangle), &info.vae, &sac)?;
+    let on_the_goals = |env: &mut Env, agent: &Agent| {
+        evaluate(
+            env,
+            agent,
+            &goals.images,
+            goal_factors,
+            k,
+            args.goals,
+            alpha,
+        )
+    };
     let untrained = if args.untrained_reference {
         tracing::info!("evaluating an untrained policy on {} goals", args.goals);
-        Some(
-            evaluate(
-                &mut env,
-                &agent,
-                &goals.images,
-                goal_factors,
-                k,
-                args.goals,
-                alpha,
-            )?
-            .scores,
-        )
+        Some(on_the_goals(&mut env, &agent)?.scores)
     } else {
         None
     };
@@ -227,15 +227,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "evaluating the trained policy on {} goals",
         args.goals
     );
-    let evaluation = evaluate(
-        &mut env,
-        &agent,
-        &goals.images,
-        goal_factors,
-        k,
-        args.goals,
-        alpha,
-    )?;
+    let evaluation = on_the_goals(&mut env, &agent)?;
     let (trained, initial) = (evaluation.scores, evaluation.initial);
     let latent_vs_true = super::latent_vs_true::summarise(&evaluation.distances);
     if let Some(l) = &latent_vs_true {
