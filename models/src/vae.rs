@@ -305,6 +305,12 @@ impl Vae {
 
     /// The beta-VAE loss and its parts (reconstruction negative log-likelihood per image, KL).
     pub fn loss(&self, x: &Tensor, beta: f64) -> (Tensor, Tensor, Tensor) {
+        let (total, reconstruction, kl, _) = self.loss_and_mean(x, beta);
+        (total, reconstruction, kl)
+    }
+
+    /// [`Vae::loss`] and the encoder mean it computed, so the factor head can reuse it.
+    fn loss_and_mean(&self, x: &Tensor, beta: f64) -> (Tensor, Tensor, Tensor, Tensor) {
         let (mu, logvar) = self.encode(x);
         let z = &mu + Tensor::randn_like(&mu) * (&logvar * 0.5).exp();
         let images = x.size()[0] as f64;
@@ -319,7 +325,7 @@ impl Vae {
         let kl = ((&logvar.exp() + mu.square() - 1.0 - &logvar) * 0.5)
             .sum_dim_intlist(1, false, Kind::Float)
             .mean(Kind::Float);
-        (&reconstruction + &kl * beta, reconstruction, kl)
+        (&reconstruction + &kl * beta, reconstruction, kl, mu)
     }
 
     /// The factor head's loss on images `x` against `targets` (N x K in [0, 1]): the mean squared
@@ -328,8 +334,13 @@ impl Vae {
     /// mean, times the image length, so a weight of 1 puts one factor's error on a par with one
     /// pixel's for both. `None` for a VAE without the head.
     pub fn prediction_loss(&self, x: &Tensor, targets: &Tensor) -> Option<PredictionLoss> {
+        self.predict.as_ref()?;
+        self.prediction_loss_of_mean(&self.encode(x).0, targets)
+    }
+
+    /// [`Vae::prediction_loss`] from the encoder mean `mu` of the images.
+    fn prediction_loss_of_mean(&self, mu: &Tensor, targets: &Tensor) -> Option<PredictionLoss> {
         let head = self.predict.as_ref()?;
-        let (mu, _) = self.encode(x);
         let mse = mu
             .apply(&head.linear)
             .sigmoid()
@@ -528,9 +539,11 @@ pub fn train(
                 .collect();
             let picks = rows(&picks);
             let x = all.index_select(0, &picks);
-            let (mut loss, r, kl_part) = vae.loss(&x, config.beta);
+            // One encoder pass serves the beta-VAE loss and the factor head.
+            let (mut loss, r, kl_part, mu) = vae.loss_and_mean(&x, config.beta);
             if let Some(targets) = &all_targets {
-                if let Some(p) = vae.prediction_loss(&x, &targets.index_select(0, &picks)) {
+                if let Some(p) = vae.prediction_loss_of_mean(&mu, &targets.index_select(0, &picks))
+                {
                     loss = &loss + p.term;
                     predicted += p.mse.double_value(&[]);
                 }
