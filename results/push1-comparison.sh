@@ -44,9 +44,10 @@ for seed in 0 1 2; do
     grep -c "^seed = $seed$" "$config" | grep -qx 3 || { say "could not set the seeds in $config"; exit 1; }
     say "$name: starting (or resuming) at budget $budget"
     started=$(date -u +%FT%TZ)
+    # The code the run starts on: commits made while it runs must not be credited with it.
+    commit=$(git rev-parse --short HEAD)
     deploy/compose up --run "$name" --env push1 --method "$method" --budget "$budget" --config "$config"
     run="$repo/runs/$name"
-    commit=$(git rev-parse --short HEAD)
     python3 - "$run/eval.json" "$summary" "$method" "$seed" "$budget" "$cpu" "$family" "$model" "$commit" "$started" <<'PY'
 import json, sys
 src, dst, method, seed, budget, cpu, family, model, commit, started = sys.argv[1:]
