@@ -11,7 +11,7 @@ use tch::{nn, Device, Kind, Tensor};
 use wsc_proto::messages::{Weights, IMAGE_BYTES};
 
 use crate::adam::Adam;
-use crate::rank_pairing::images_to_tensor;
+use crate::rank_pairing::{byte_images_to_input, images_to_tensor};
 use crate::vae::{self, Likelihood, Vae, VaeError, VaeInfo};
 use crate::weights::{self, WeightsError};
 
@@ -122,11 +122,7 @@ impl OnlineVae {
         if let Some((images, targets)) = &self.labelled {
             let picks =
                 Tensor::randint(images.size()[0], [x.size()[0]], (Kind::Int64, Device::Cpu));
-            let labelled = images
-                .index_select(0, &picks)
-                .permute([0, 3, 1, 2])
-                .to_kind(Kind::Float)
-                / 255.0;
+            let labelled = byte_images_to_input(&images.index_select(0, &picks));
             if let Some(p) = self
                 .vae
                 .prediction_loss(&labelled, &targets.index_select(0, &picks))

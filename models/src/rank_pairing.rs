@@ -658,12 +658,17 @@ pub fn traversals(
 /// uint8 NHWC images (M x 48 x 48 x 3) as float NCHW in [0, 1].
 pub fn images_to_tensor(images: &[u8], device: Device) -> Tensor {
     let n = (images.len() / (48 * 48 * 3)) as i64;
-    Tensor::from_slice(images)
-        .view([n, 48, 48, 3])
-        .permute([0, 3, 1, 2])
-        .to_kind(Kind::Float)
-        .to_device(device)
-        / 255.0
+    byte_images_to_input(
+        &Tensor::from_slice(images)
+            .view([n, 48, 48, 3])
+            .to_device(device),
+    )
+}
+
+/// An `N x 48 x 48 x 3` tensor of RGB bytes as the networks take images: `N x 3 x 48 x 48` floats
+/// in [0, 1], on the bytes' device.
+pub fn byte_images_to_input(bytes: &Tensor) -> Tensor {
+    bytes.permute([0, 3, 1, 2]).to_kind(Kind::Float) / 255.0
 }
 
 #[cfg(test)]

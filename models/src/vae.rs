@@ -735,16 +735,23 @@ pub fn normalised_targets(
     let targets = factors
         .chunks_exact(k)
         .flat_map(|row| {
-            chosen.iter().zip(&ranges).map(|(&j, &[lo, hi])| {
-                if hi > lo {
-                    (row[j] - lo) / (hi - lo)
-                } else {
-                    0.0
-                }
-            })
+            chosen
+                .iter()
+                .zip(&ranges)
+                .map(|(&j, &range)| normalise(row[j], range))
         })
         .collect();
     (targets, ranges)
+}
+
+/// A factor value as the head's target: (value - min) / (max - min) over the training images' range,
+/// 0 where the factor never varied there. Values outside the range (unseen images) fall outside [0, 1].
+pub fn normalise(value: f32, [lo, hi]: [f32; 2]) -> f32 {
+    if hi > lo {
+        (value - lo) / (hi - lo)
+    } else {
+        0.0
+    }
 }
 
 /// Encoder means, in batches.

@@ -206,7 +206,7 @@ fn a_closed_output_pipe_ends_wsc_quietly() {
 }
 
 #[test]
-fn a_replay_refuses_a_vae_whose_factor_head_disagrees_with_the_method() {
+fn a_factor_head_is_scored_on_held_out_images_and_refused_by_a_method_without_one() {
     let dir = tempfile::tempdir().unwrap();
     let phase1 = wsc_tests::Phase1::make(dir.path());
     let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
@@ -225,6 +225,24 @@ fn a_replay_refuses_a_vae_whose_factor_head_disagrees_with_the_method() {
         "--batches-per-epoch",
         "1",
     ]);
+    // The head's error on the held-out eval images, per factor.
+    let head: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(with_head.join("head.json")).unwrap())
+            .unwrap();
+    let factors: Vec<&str> = head
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            let (mse, r) = (f["mse"].as_f64().unwrap(), f["pearson"].as_f64().unwrap());
+            assert!(
+                mse.is_finite() && mse >= 0.0 && (-1.0..=1.0).contains(&r),
+                "{head}"
+            );
+            f["factor"].as_str().unwrap()
+        })
+        .collect();
+    assert_eq!(factors, ["hand_x", "hand_y", "obj_x", "obj_y"], "{head}");
     let refusal = |method: &str, vae: &std::path::Path| {
         let config = dir.path().join(format!("{method}.toml"));
         std::fs::write(&config, format!("method = \"{method}\"\n")).unwrap();

@@ -163,7 +163,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let chart = args.out.join("loss.png");
     wsc_plots::write_line_figure(&figure, &chart)
         .with_context(|| format!("writing {}", chart.display()))?;
-    let factors = eval_correlations(&vae, &args.data, &args.out)?;
+    let eval = load_eval(&args.data)?;
+    let factors = eval
+        .as_ref()
+        .map(|eval| eval_correlations(&vae, eval, &args.out))
+        .transpose()?;
+    let head = match (&eval, &config.prediction) {
+        (Some(eval), Some(prediction)) => Some(eval_head(&vae, prediction, eval, &args.out)?),
+        _ => None,
+    };
     let last = records.last().context("no epoch ran")?;
     println!(
         "trained {} epochs into {}: train loss {:.4} (reconstruction {:.1}, KL {:.2}), test loss {:.4}",
@@ -178,6 +186,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         println!(
             "factor head ({}): mean squared error {mse:.4} on targets in [0, 1]",
             p.factors.join(", ")
+        );
+    }
+    if let Some(head) = head {
+        let shown: Vec<String> = head
+            .iter()
+            .map(|f| format!("{} {:.4} (Pearson {:.2})", f.factor, f.mse, f.pearson))
+            .collect();
+        println!(
+            "factor head on the eval images (held out), mean squared error on the training targets' scale: {}",
+            shown.join(", ")
         );
     }
     if let Some(factors) = factors {
@@ -201,25 +219,31 @@ struct FactorCorrelation {
     pearson: f64,
 }
 
-/// Whether the VAE represents each true factor at all: on the dataset's eval images (held out from
-/// training), the latent dimension whose mean correlates most with the factor, written to
-/// `factors.json`. An entangled VAE spreads a factor over dimensions, so this is a floor on what it
-/// knows, but a VAE that collapsed to the mean image shows near zero for the object here whatever its
-/// loss says. `None` where the dataset has no eval set with factor values.
-fn eval_correlations(
-    vae: &vae::Vae,
-    data: &std::path::Path,
-    out: &std::path::Path,
-) -> anyhow::Result<Option<Vec<FactorCorrelation>>> {
+/// The dataset's eval images with their factor values, held out from training; `None` where the
+/// dataset has no eval set or its images came without factor values.
+fn load_eval(data: &std::path::Path) -> anyhow::Result<Option<wsc_envs::dataset::WeakDataset>> {
     let path = data.join("eval.npz");
     if !path.exists() {
         return Ok(None);
     }
     let eval =
         wsc_envs::dataset::load(&path).with_context(|| format!("reading {}", path.display()))?;
-    let Some(values) = eval.factors.as_deref() else {
-        return Ok(None);
-    };
+    Ok(eval.factors.is_some().then_some(eval))
+}
+
+/// Whether the VAE represents each true factor at all: on the eval images, the latent dimension
+/// whose mean correlates most with the factor, written to `factors.json`. An entangled VAE spreads a
+/// factor over dimensions, so this is a floor on what it knows, but a VAE that collapsed to the mean
+/// image shows near zero for the object here whatever its loss says.
+fn eval_correlations(
+    vae: &vae::Vae,
+    eval: &wsc_envs::dataset::WeakDataset,
+    out: &std::path::Path,
+) -> anyhow::Result<Vec<FactorCorrelation>> {
+    let values = eval
+        .factors
+        .as_deref()
+        .context("eval images without factor values")?;
     let x = images_to_tensor(&eval.images, tch::Device::Cpu);
     let means = vae::encode_means(vae, &x).flatten(0, -1);
     let latents = Vec::<f32>::try_from(&means).context("reading the eval encodings")?;
@@ -239,7 +263,75 @@ fn eval_correlations(
     let json = out.join("factors.json");
     std::fs::write(&json, serde_json::to_string_pretty(&factors)?)
         .with_context(|| format!("writing {}", json.display()))?;
-    Ok(Some(factors))
+    Ok(factors)
+}
+
+/// One factor of SkewFit+pred's head on the eval images, in `head.json`.
+#[derive(Debug, serde::Serialize)]
+struct HeadError {
+    factor: String,
+    /// Mean squared error against (value - min) / (max - min), min and max over the training images.
+    mse: f64,
+    /// Pearson of the prediction with the true value.
+    pearson: f64,
+}
+
+/// The factor head's error on images it never trained on (the training loss only shows how well it
+/// fits its own targets), written to `head.json`.
+fn eval_head(
+    vae: &vae::Vae,
+    prediction: &FactorPrediction,
+    eval: &wsc_envs::dataset::WeakDataset,
+    out: &std::path::Path,
+) -> anyhow::Result<Vec<HeadError>> {
+    let values = eval
+        .factors
+        .as_deref()
+        .context("eval images without factor values")?;
+    let k = eval.factor_count();
+    let x = images_to_tensor(&eval.images, tch::Device::Cpu);
+    let predicted = vae
+        .predict_factors(&x)
+        .context("the VAE has no factor head")?;
+    let predicted = Vec::<f32>::try_from(&predicted.flatten(0, -1))
+        .context("reading the head's predictions")?;
+    let heads = prediction.factors.len();
+    let errors = prediction
+        .factors
+        .iter()
+        .zip(&prediction.ranges)
+        .enumerate()
+        .map(|(h, (name, &range))| {
+            let j = eval
+                .factor_names
+                .iter()
+                .position(|n| n == name)
+                .with_context(|| format!("the eval images have no factor {name}"))?;
+            let truth: Vec<f32> = values.iter().skip(j).step_by(k).copied().collect();
+            let guess: Vec<f64> = predicted
+                .iter()
+                .skip(h)
+                .step_by(heads)
+                .map(|&v| f64::from(v))
+                .collect();
+            let mse = truth
+                .iter()
+                .zip(&guess)
+                .map(|(&t, g)| (f64::from(vae::normalise(t, range)) - g).powi(2))
+                .sum::<f64>()
+                / truth.len().max(1) as f64;
+            let truth: Vec<f64> = truth.into_iter().map(f64::from).collect();
+            Ok(HeadError {
+                factor: name.clone(),
+                mse,
+                pearson: wsc_models::metrics::pearson(&truth, &guess),
+            })
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let json = out.join("head.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&errors)?)
+        .with_context(|| format!("writing {}", json.display()))?;
+    Ok(errors)
 }
 
 /// SkewFit+pred's head and its targets: every labelled factor of the dataset, its true values
