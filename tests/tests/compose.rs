@@ -6,7 +6,8 @@ use std::path::Path;
 use std::process::Command;
 
 /// Small enough to finish in well under a minute per method: a 100-step warm-up, epochs of 100 env
-/// steps and VAE batches of 16.
+/// steps and VAE batches of 16 (with a phase-1 VAE of five batches and a 2 x 2 interpretability
+/// sweep, set by the flags below).
 const CONFIG: &str = r#"
 [sac]
 hidden = [32, 32]
@@ -52,7 +53,15 @@ fn compose_up(runs: &Path, config: &Path, method: &str) -> String {
     let output = Command::new(repo.join("deploy/compose"))
         .args(["up", "--run", &run, "--method", method, "--budget", "300"])
         .args(["--actors", "1", "--goals", "2", "--port", &port])
-        .args(["--disentangle-iters", "2", "--vae-epochs", "1"])
+        .args([
+            "--disentangle-iters",
+            "2",
+            "--vae-epochs",
+            "1",
+            "--vae-batches",
+            "5",
+        ])
+        .args(["--interpret-grid", "2"])
         .arg("--config")
         .arg(config)
         .env("WSC_RUNS", runs)
