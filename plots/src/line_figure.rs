@@ -26,6 +26,10 @@ const LEGEND_SIZE: f64 = 18.0;
 const LINE_WIDTH: u32 = 3;
 /// How strongly a band covers the white behind it: light enough to see the grid and other bands.
 const BAND_OPACITY: f64 = 0.22;
+/// Blank border around the chart, in pixels; more on the right, where the last x tick label's
+/// right half stands beyond the frame.
+const MARGIN: u32 = 14;
+const MARGIN_RIGHT: u32 = 26;
 /// About this many ticks per axis.
 const TICK_COUNT: usize = 6;
 
@@ -233,9 +237,9 @@ fn draw_axes<'a, 'b>(
     let (_, axis_label_height) = root.estimate_text_size("Ag", &axis_style)?;
     let (_, tick_label_height) = root.estimate_text_size("0", &tick_style)?;
     let mut chart = ChartBuilder::on(root)
-        .caption(&figure.title, font::bold(TITLE_SIZE, INK))
-        .margin(14)
-        .margin_right(26)
+        .caption(&figure.title, font::bold(title_size(figure)?, INK))
+        .margin(MARGIN)
+        .margin_right(MARGIN_RIGHT)
         .x_label_area_size(tick_label_height + axis_label_height + 28)
         .y_label_area_size(widest_y_label + axis_label_height + 30)
         .build_cartesian_2d(x_ticks.clone(), y_ticks.clone())?;
@@ -255,6 +259,21 @@ fn draw_axes<'a, 'b>(
         .set_all_tick_mark_size(6)
         .draw()?;
     Ok(chart)
+}
+
+/// The title's size: [`TITLE_SIZE`], or as much smaller as a long title needs to fit between the
+/// margins (centred and too wide, it loses its first and last words off the page), but never below
+/// the tick labels' size.
+fn title_size(figure: &LineFigure) -> Result<f64, PlotError> {
+    let room = f64::from(figure.size.0.saturating_sub(MARGIN + MARGIN_RIGHT));
+    let (width, _) = font::text_size(&font::bold(TITLE_SIZE, INK), &figure.title)?;
+    let width = f64::from(width);
+    Ok(if width <= room {
+        TITLE_SIZE
+    } else {
+        // Glyph widths scale with the size; the margin of 2% absorbs kerning's rounding.
+        (TITLE_SIZE * 0.98 * room / width).max(TICK_LABEL_SIZE)
+    })
 }
 
 type Chart<'a, 'b> = ChartContext<'a, FigureBackend<'b>, Cartesian2d<Ticks, Ticks>>;

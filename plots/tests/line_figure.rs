@@ -186,3 +186,19 @@ fn a_reversed_y_range_is_refused_and_nothing_is_written() {
     );
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
 }
+
+#[test]
+fn a_long_title_is_made_smaller_to_fit_the_page_rather_than_cut_at_its_edges() {
+    let title =
+        "push1 (her): goal-space against true distance (Pearson -0.02, Spearman -0.03, 5100 steps)";
+    let figure = LineFigure::new(title, "true goal distance (m)", "distance to the goal");
+    let image = write(&figure);
+    let (_, _, top, _) = frame(&image);
+    let ink = |p: [u8; 3]| near(p, [20, 20, 20], 60);
+    // Above the frame is the title alone: ink in it, and none in the margins at either side.
+    let title_ink = image.count(0..image.width, 0..top, ink);
+    assert!(title_ink > 500, "{title_ink} title pixels");
+    let edges =
+        image.count(0..8, 0..top, ink) + image.count(image.width - 8..image.width, 0..top, ink);
+    assert_eq!(edges, 0, "the title runs into the page's edges");
+}
