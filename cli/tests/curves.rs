@@ -55,7 +55,22 @@ fn run_folder(
         .collect();
     std::fs::write(dir.join("learner/metrics.jsonl"), lines.join("\n") + "\n").unwrap();
     if let Some(d) = before_acting {
-        let eval = serde_json::json!({ "task": task, "initial_distance_mean": d });
+        // As `wsc eval` bins its steps: goal-space distance rising with the true one.
+        let bins: Vec<serde_json::Value> = (1..=4)
+            .map(|b| {
+                serde_json::json!({
+                    "true_distance": 0.05 * b as f64,
+                    "latent_mean": 0.5 * b as f64,
+                    "latent_std": 0.1,
+                    "steps": 25,
+                })
+            })
+            .collect();
+        let eval = serde_json::json!({
+            "task": task,
+            "initial_distance_mean": d,
+            "latent_vs_true": { "steps": 100, "pearson": d + 0.6, "spearman": 0.9, "bins": bins },
+        });
         std::fs::write(dir.join("eval.json"), eval.to_string()).unwrap();
     }
 }
@@ -110,10 +125,16 @@ fn seeds_of_a_method_become_a_mean_with_its_confidence_interval() {
     let half = wsc["final_distance_ci95"].as_f64().unwrap();
     assert!((mean - 0.13).abs() < 1e-9, "{mean}");
     assert!((half - 0.12706).abs() < 1e-9, "{half}");
+    // The seeds' Pearsons (0.8 and 0.82 as run_folder writes them) averaged; RIG was not evaluated.
+    let pearson = wsc["latent_vs_true_pearson"].as_f64().unwrap();
+    assert!((pearson - 0.81).abs() < 1e-9, "{pearson}");
     let rig = of("rig");
     assert_eq!(rig["runs"].as_array().unwrap().len(), 1);
     assert!((rig["final_distance_mean"].as_f64().unwrap() - 0.15).abs() < 1e-12);
     assert!(rig["final_distance_ci95"].is_null());
+    assert!(rig["latent_vs_true_pearson"].is_null());
+    let latent = std::fs::read(d.join("figures/push1-latent-vs-true.png")).unwrap();
+    assert_eq!(&latent[..8], b"\x89PNG\r\n\x1a\n");
     assert!(
         stdout.contains("WSC: 2 run(s)") && stdout.contains("RIG: 1 run(s)"),
         "{stdout}"
@@ -142,4 +163,5 @@ fn runs_of_different_tasks_are_refused_by_name() {
         "{err}"
     );
     assert!(!d.join("x.png").exists());
+    assert!(!d.join("x-latent-vs-true.png").exists());
 }

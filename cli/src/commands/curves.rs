@@ -4,7 +4,9 @@
 //! drawn as it is. The before-acting distance that `wsc eval` measured is the dashed reference.
 //!
 //! Writes the figure and, beside it, a JSON summary of each method's curve at the last env step all
-//! its runs reached.
+//! its runs reached. Where the runs were evaluated, a second figure beside it (`NAME-latent-vs-true.png`)
+//! compares how well each method's goal-space distance tracks the true one (the paper's "latent vs
+//! true distance" figure), from the bins `wsc eval` recorded.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -15,9 +17,10 @@ use serde::Serialize;
 use wsc_config::method::Method;
 use wsc_config::RunConfig;
 use wsc_envs::Task;
-use wsc_plots::{across_seeds, LineFigure, Reference};
+use wsc_plots::{across_seeds, LineFigure, Reference, Series};
 
 use super::eval::RunInfo;
+use super::latent_vs_true::LatentVsTrue;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -95,6 +98,7 @@ struct RunCurve {
     method: Method,
     curve: EvalCurve,
     before_acting: Option<f64>,
+    latent_vs_true: Option<LatentVsTrue>,
 }
 
 fn read_run(dir: &Path) -> anyhow::Result<(String, RunCurve)> {
@@ -103,18 +107,22 @@ fn read_run(dir: &Path) -> anyhow::Result<(String, RunCurve)> {
     let curve = EvalCurve::read(&info.learner.join("metrics.jsonl"))?;
     // `wsc eval` measures the distance before acting on the same goals; without it there is no
     // reference line from this run.
-    let before_acting = match std::fs::read_to_string(dir.join("eval.json")) {
-        Ok(text) => {
-            #[derive(serde::Deserialize)]
-            struct Eval {
-                initial_distance_mean: f64,
-            }
-            let eval: Eval = serde_json::from_str(&text)
-                .with_context(|| format!("parsing {}", dir.join("eval.json").display()))?;
-            Some(eval.initial_distance_mean)
-        }
+    #[derive(serde::Deserialize)]
+    struct Eval {
+        initial_distance_mean: f64,
+        #[serde(default)]
+        latent_vs_true: Option<LatentVsTrue>,
+    }
+    let eval = match std::fs::read_to_string(dir.join("eval.json")) {
+        Ok(text) => Some(
+            serde_json::from_str::<Eval>(&text)
+                .with_context(|| format!("parsing {}", dir.join("eval.json").display()))?,
+        ),
         Err(_) => None,
     };
+    let (before_acting, latent_vs_true) = eval.map_or((None, None), |e| {
+        (Some(e.initial_distance_mean), e.latent_vs_true)
+    });
     Ok((
         info.task,
         RunCurve {
@@ -122,8 +130,59 @@ fn read_run(dir: &Path) -> anyhow::Result<(String, RunCurve)> {
             method,
             curve,
             before_acting,
+            latent_vs_true,
         },
     ))
+}
+
+/// Each method's goal-space distance against the true distance, binned by true distance over its
+/// runs' evaluation steps. Goal spaces differ in scale between methods, so each line is divided by its
+/// largest bin mean: what the figure compares is the shape, whether the goal-space distance rises
+/// with the true one, and the legend gives each method's Pearson. `None` when no run has the bins.
+fn latent_vs_true_figure(
+    task: &Task,
+    by_method: &BTreeMap<&'static str, Vec<RunCurve>>,
+) -> Option<LineFigure> {
+    let mut figure = LineFigure::new(
+        format!(
+            "{}: goal-space distance against the true distance",
+            task.name
+        ),
+        distance_label(task),
+        "goal-space distance / its largest bin mean",
+    );
+    figure.legend = wsc_plots::LegendCorner::LowerRight;
+    for (label, runs) in by_method {
+        let measured: Vec<&LatentVsTrue> = runs
+            .iter()
+            .filter_map(|r| r.latent_vs_true.as_ref())
+            .collect();
+        let mut bins: Vec<(f64, f64)> = measured
+            .iter()
+            .flat_map(|m| m.bins.iter().map(|b| (b.true_distance, b.latent_mean)))
+            .filter(|(t, l)| t.is_finite() && l.is_finite())
+            .collect();
+        let top = bins.iter().map(|b| b.1).fold(f64::NEG_INFINITY, f64::max);
+        if bins.is_empty() || top <= 0.0 {
+            continue;
+        }
+        bins.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let pearson = mean_pearson(&measured);
+        let seeds = match measured.len() {
+            1 => String::new(),
+            n => format!(", mean of {n} runs"),
+        };
+        figure.series.push(Series::new(
+            format!("{label} (Pearson {pearson:.2}{seeds})"),
+            bins.into_iter().map(|(t, l)| (t, l / top)).collect(),
+        ));
+    }
+    (!figure.series.is_empty()).then_some(figure)
+}
+
+/// The mean Pearson of the runs' goal-space against true distances (NaN with none).
+fn mean_pearson(measured: &[&LatentVsTrue]) -> f64 {
+    measured.iter().map(|m| m.pearson).sum::<f64>() / measured.len() as f64
 }
 
 /// One method's line in the summary.
@@ -136,6 +195,9 @@ struct MethodSummary {
     final_distance_mean: Option<f64>,
     /// Half-width of the 95% confidence interval of that mean (absent with one run).
     final_distance_ci95: Option<f64>,
+    /// Pearson of the goal-space with the true distance over `wsc eval`'s steps, the mean over the
+    /// runs that were evaluated.
+    latent_vs_true_pearson: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -214,6 +276,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             env_steps: last.map(|((x, _), _)| x),
             final_distance_mean: last.map(|((_, y), _)| y),
             final_distance_ci95: last.and_then(|(_, half)| half),
+            latent_vs_true_pearson: {
+                let measured: Vec<&LatentVsTrue> = runs
+                    .iter()
+                    .filter_map(|r| r.latent_vs_true.as_ref())
+                    .collect();
+                (!measured.is_empty()).then(|| mean_pearson(&measured))
+            },
         });
         figure.series.extend(series);
     }
@@ -224,6 +293,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         figure.references.push(Reference::new("before acting", y));
     }
     wsc_plots::write_line_figure(&figure, &args.out)?;
+    let latent_figure = latent_vs_true_figure(task, &by_method)
+        .map(|f| -> anyhow::Result<PathBuf> {
+            let stem = args.out.file_stem().unwrap_or_default().to_string_lossy();
+            let path = args
+                .out
+                .with_file_name(format!("{stem}-latent-vs-true.png"));
+            wsc_plots::write_line_figure(&f, &path)?;
+            Ok(path)
+        })
+        .transpose()?;
     let json = args.out.with_extension("json");
     std::fs::write(&json, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("writing {}", json.display()))?;
@@ -237,8 +316,21 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
             _ => "no evaluation point shared by its runs".to_string(),
         };
-        println!("{}: {} run(s), {at}", method_label(m.method), m.runs.len());
+        let tracks = m.latent_vs_true_pearson.map_or(String::new(), |r| {
+            format!("; goal-space against true distance: Pearson {r:.2}")
+        });
+        println!(
+            "{}: {} run(s), {at}{tracks}",
+            method_label(m.method),
+            m.runs.len()
+        );
     }
     println!("wrote {} and {}", args.out.display(), json.display());
+    if let Some(path) = latent_figure {
+        println!(
+            "wrote {} (goal-space against true distance)",
+            path.display()
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

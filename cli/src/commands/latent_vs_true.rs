@@ -6,14 +6,14 @@
 
 use std::path::Path;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use wsc_plots::{BandPoint, LineFigure, Series};
 
 /// Steps per point of the figure are equal: each bin holds the same share of the pairs, sorted by true
 /// distance.
 const BINS: usize = 12;
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct LatentVsTrue {
     /// Pairs (episode steps) summarised.
     pub steps: usize,
@@ -23,7 +23,7 @@ pub struct LatentVsTrue {
     pub bins: Vec<Bin>,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Bin {
     /// Mean true distance of the bin's steps.
     pub true_distance: f64,
