@@ -11,8 +11,8 @@
 #           skewfit-pred and skewfit-dr when named
 #   RUNS:   stop after this many finished runs (default: the whole grid)
 # Writes runs/push1-cmp-METHOD-sSEED/ and results/push1-comparison/METHOD-sSEED.json (the run's
-# eval.json with the CPU and the commit), then, once any runs are finished, curves.png and curves.json
-# over them (`wsc curves`: seeds as a band).
+# eval.json with the CPU and the commit), then, once any runs are finished, curves.png, curves.json
+# and curves-latent-vs-true.png over them (`wsc curves`: seeds as a band).
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$repo"
