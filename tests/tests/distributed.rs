@@ -620,13 +620,23 @@ fn evaluate_vae_goal_run(dir: &std::path::Path, p1: &Phase1, method: &str, vae: 
     let d = report["trained"]["final_distance_mean"].as_f64().unwrap();
     assert!(d.is_finite() && d >= 0.0, "{report}");
     // The interpretability study in VAE space sweeps the two latent dimensions most correlated with
-    // the puck's coordinates on the goal images.
-    let swept = report["interpretability"]["vae_dimensions"]
-        .as_array()
-        .unwrap_or_else(|| panic!("no VAE-space sweep: {report}"));
-    assert_eq!(swept.len(), 2, "{report}");
-    assert_ne!(swept[0]["dimension"], swept[1]["dimension"], "{report}");
-    assert!(dir.join("interpret.png").is_file());
+    // the puck's coordinates on the goal images. A VAE trained online for a minute on the frames of
+    // a few episodes can collapse (every latent constant on the goal images): eval records why and
+    // keeps its distances.
+    match report["interpretability"]["vae_dimensions"].as_array() {
+        Some(swept) => {
+            assert_eq!(swept.len(), 2, "{report}");
+            assert_ne!(swept[0]["dimension"], swept[1]["dimension"], "{report}");
+            assert!(dir.join("interpret.png").is_file());
+        }
+        None => {
+            let why = report["interpretability_unavailable"].as_str();
+            assert!(
+                vae != p1.vae && why.is_some_and(|w| w.contains("no latent dimension varies")),
+                "no VAE-space sweep: {report}"
+            );
+        }
+    }
     // Every step of the 3 episodes of 50 steps (and its start): goal-space against true distance.
     assert_eq!(report["latent_vs_true"]["steps"], 3 * 51, "{report}");
     assert!(report["latent_vs_true"]["spearman"]

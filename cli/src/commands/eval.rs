@@ -98,6 +98,9 @@ struct Report {
     /// The trained policy's episodes: goal-space distance against the true one, step by step.
     latent_vs_true: Option<LatentVsTrue>,
     interpretability: Option<super::interpret::Interpretability>,
+    /// Why a Push task's interpretability study could not run (a VAE with no latent to sweep).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    interpretability_unavailable: Option<String>,
 }
 
 /// What the evaluation episodes measured.
@@ -242,7 +245,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             l.steps, l.pearson, l.spearman
         );
     }
-    let interpretability = if args.grid >= 2 && args.interpret_seeds >= 1 {
+    let study = if args.grid >= 2 && args.interpret_seeds >= 1 {
         let goal_images = super::interpret::GoalImages {
             images: &goals.images,
             factors: goal_factors,
@@ -256,7 +259,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             &args.run,
         )?
     } else {
-        None
+        super::interpret::Study::NotApplicable
+    };
+    let (interpretability, interpretability_unavailable) = match study {
+        super::interpret::Study::NotApplicable => (None, None),
+        super::interpret::Study::Measured(i) => (Some(i), None),
+        super::interpret::Study::NothingToSweep(why) => {
+            // The distances are still worth recording: a collapsed VAE is a finding, not a failure.
+            tracing::warn!("no interpretability study: {why}");
+            (None, Some(why))
+        }
     };
     if let Some(i) = &interpretability {
         for (what, r) in &i.pearson {
@@ -277,6 +289,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         initial_distance_mean: initial,
         latent_vs_true,
         interpretability,
+        interpretability_unavailable,
     };
     let path = args.run.join("eval.json");
     std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")?;

@@ -81,7 +81,7 @@ impl Sweep {
 
     /// The VAE sweep from the goal images' encodings (`achieved`, M x `dim`) and true factors
     /// (M x `k`) for the factors `interest`; the second factor takes the best dimension the first did
-    /// not.
+    /// not. Why there is none when no dimension varies with a factor.
     fn vae(
         achieved: &[f32],
         dim: usize,
@@ -89,10 +89,12 @@ impl Sweep {
         k: usize,
         interest: [usize; 2],
         names: [&str; 2],
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self, String> {
         let m = achieved.len() / dim.max(1);
         if m < 3 || dim < 2 {
-            bail!("a VAE-space sweep needs at least 3 goal images and 2 latent dimensions");
+            return Err(
+                "a VAE-space sweep needs at least 3 goal images and 2 latent dimensions".into(),
+            );
         }
         let column = |j: usize, width: usize, values: &[f32]| -> Vec<f32> {
             values.iter().skip(j).step_by(width).copied().collect()
@@ -118,8 +120,23 @@ impl Sweep {
                 })
                 .filter(|(_, r)| r.is_finite())
                 .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
-                .with_context(|| {
-                    format!("no latent dimension varies with {name} on the goal images")
+                .ok_or_else(|| {
+                    let spread = |values: &[f32]| {
+                        let (lo, hi) = values
+                            .iter()
+                            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+                                (lo.min(v), hi.max(v))
+                            });
+                        hi - lo
+                    };
+                    let latent_spreads: Vec<f32> = (0..dim)
+                        .map(|d| spread(&column(d, dim, achieved)))
+                        .collect();
+                    format!(
+                        "no latent dimension varies with {name} on the {m} goal images \
+                         ({name} spans {}; the latents span {latent_spreads:?})",
+                        spread(&column(factor, k, factors))
+                    )
                 })?;
             let mut values = column(dimension, dim, achieved);
             values.sort_by(f32::total_cmp);
@@ -257,8 +274,17 @@ pub struct GoalImages<'a> {
     pub factors: &'a [f32],
 }
 
+/// What the study found for one run.
+pub enum Study {
+    /// Not a Push task with two factors of interest.
+    NotApplicable,
+    /// A VAE goal space with no latent dimension to sweep along (a collapsed encoder): why.
+    NothingToSweep(String),
+    Measured(Interpretability),
+}
+
 /// Runs the study for a Push task with two factors of interest, writing `interpret.png` into
-/// `out_dir`; `None` for other tasks.
+/// `out_dir`.
 pub fn study(
     env: &mut Env,
     agent: &Agent,
@@ -266,10 +292,10 @@ pub fn study(
     seeds: usize,
     goal_images: GoalImages<'_>,
     out_dir: &Path,
-) -> anyhow::Result<Option<Interpretability>> {
+) -> anyhow::Result<Study> {
     let task = env.task();
     if !matches!(task.family, Family::Push { .. }) || task.interest().len() != 2 {
-        return Ok(None);
+        return Ok(Study::NotApplicable);
     }
     let homography = calibrate(env)?;
     let interest = task.interest();
@@ -278,14 +304,17 @@ pub fn study(
     let sweep = if agent.method().goals_in_vae_space() {
         // The VAE means, the policy's goal space (SkewFit+DR's goals carry e_I after them, unseen).
         let (latents, _) = agent.observe_many(goal_images.images);
-        Sweep::vae(
+        match Sweep::vae(
             &latents,
             agent.latent_dim(),
             goal_images.factors,
             k,
             [interest[0], interest[1]],
             [&specs[interest[0]].name, &specs[interest[1]].name],
-        )?
+        ) {
+            Ok(sweep) => sweep,
+            Err(why) => return Ok(Study::NothingToSweep(why)),
+        }
     } else {
         Sweep::Disentangled
     };
@@ -371,7 +400,7 @@ pub fn study(
         ],
     };
     wsc_plots::write_trajectory_figure(&figure, &out_dir.join("interpret.png"))?;
-    Ok(Some(Interpretability {
+    Ok(Study::Measured(Interpretability {
         grid,
         seeds,
         pearson,
@@ -436,6 +465,13 @@ mod tests {
         assert_eq!((g0[0], g1[0]), (base[0], base[0]));
         assert_eq!(Sweep::Disentangled.goal([0.25, 0.5]), vec![0.25, 0.5]);
         // Nothing to sweep along when no dimension varies.
-        assert!(Sweep::vae(&[1.0; 63], 3, &factors, 3, [0, 1], ["a", "b"]).is_err());
+        let Err(why) = Sweep::vae(&[1.0; 63], 3, &factors, 3, [0, 1], ["a", "b"]) else {
+            panic!("a sweep along constant latents");
+        };
+        assert!(
+            why.contains("no latent dimension varies with a on the 21 goal images")
+                && why.contains("the latents span [0.0, 0.0, 0.0]"),
+            "{why}"
+        );
     }
 }
