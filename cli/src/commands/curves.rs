@@ -153,10 +153,7 @@ fn latent_vs_true_figure(
     );
     figure.legend = wsc_plots::LegendCorner::LowerRight;
     for (label, runs) in by_method {
-        let measured: Vec<&LatentVsTrue> = runs
-            .iter()
-            .filter_map(|r| r.latent_vs_true.as_ref())
-            .collect();
+        let measured = evaluated(runs);
         let mut bins: Vec<(f64, f64)> = measured
             .iter()
             .flat_map(|m| m.bins.iter().map(|b| (b.true_distance, b.latent_mean)))
@@ -167,7 +164,7 @@ fn latent_vs_true_figure(
             continue;
         }
         bins.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let pearson = mean_pearson(&measured);
+        let pearson = mean_pearson(runs).unwrap_or(f64::NAN);
         let seeds = match measured.len() {
             1 => String::new(),
             n => format!(", mean of {n} runs"),
@@ -180,9 +177,18 @@ fn latent_vs_true_figure(
     (!figure.series.is_empty()).then_some(figure)
 }
 
-/// The mean Pearson of the runs' goal-space against true distances (NaN with none).
-fn mean_pearson(measured: &[&LatentVsTrue]) -> f64 {
-    measured.iter().map(|m| m.pearson).sum::<f64>() / measured.len() as f64
+/// The runs' goal-space against true distances, for those `wsc eval` has measured.
+fn evaluated(runs: &[RunCurve]) -> Vec<&LatentVsTrue> {
+    runs.iter()
+        .filter_map(|r| r.latent_vs_true.as_ref())
+        .collect()
+}
+
+/// The mean Pearson of the evaluated runs' goal-space against true distances; `None` with none.
+fn mean_pearson(runs: &[RunCurve]) -> Option<f64> {
+    let measured = evaluated(runs);
+    (!measured.is_empty())
+        .then(|| measured.iter().map(|m| m.pearson).sum::<f64>() / measured.len() as f64)
 }
 
 /// One method's line in the summary.
@@ -276,13 +282,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             env_steps: last.map(|((x, _), _)| x),
             final_distance_mean: last.map(|((_, y), _)| y),
             final_distance_ci95: last.and_then(|(_, half)| half),
-            latent_vs_true_pearson: {
-                let measured: Vec<&LatentVsTrue> = runs
-                    .iter()
-                    .filter_map(|r| r.latent_vs_true.as_ref())
-                    .collect();
-                (!measured.is_empty()).then(|| mean_pearson(&measured))
-            },
+            latent_vs_true_pearson: mean_pearson(runs),
         });
         figure.series.extend(series);
     }
