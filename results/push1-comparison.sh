@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Issue 26, item 5: push1, WSC against HER, RIG and Skew-Fit, 3 seeds each, at one budget, every method
 # with its own settings (compose's defaults: deploy/configs/quick.toml, the VAE trained online, each
-# baseline's own VAE). One run is about 47 min of phase 2 at 40,000 env steps on two AVX2 cores, so the
-# grid takes many sessions: it is resumable at two levels. A finished run (its summary in
+# baseline's own VAE). One run is about 80 min at 50,000 env steps on two Zen 1 AVX2 cores (WSC and
+# HER seed 0, results/push1-comparison.md), so the grid takes many sessions: it is resumable at two levels. A finished run (its summary in
 # results/push1-comparison/) is skipped; an unfinished one is started again with the same run name, and
 # deploy/compose resumes its processes from their checkpoints. Run it, commit what it wrote, repeat.
 #
@@ -48,6 +48,10 @@ for seed in 0 1 2; do
     commit=$(git rev-parse --short HEAD)
     deploy/compose up --run "$name" --env push1 --method "$method" --budget "$budget" --config "$config"
     run="$repo/runs/$name"
+    if [ ! -s "$run/eval.json" ]; then
+      say "$name: stopped before its evaluation (no $run/eval.json); the same command resumes it"
+      exit 1
+    fi
     python3 - "$run/eval.json" "$summary" "$method" "$seed" "$budget" "$cpu" "$family" "$model" "$commit" "$started" <<'PY'
 import json, sys
 src, dst, method, seed, budget, cpu, family, model, commit, started = sys.argv[1:]
