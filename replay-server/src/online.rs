@@ -642,6 +642,41 @@ mod tests {
         wsc_models::vae::train(&config, &images, None, tch::Device::Cpu, dir, |_| {}).unwrap();
     }
 
+    /// A temporary folder holding a phase-1 VAE, from which each test starts its online training.
+    struct Phase1 {
+        dir: tempfile::TempDir,
+    }
+
+    impl Phase1 {
+        fn new() -> Self {
+            let dir = tempfile::tempdir().unwrap();
+            pretrained(&dir.path().join("phase1"));
+            Self { dir }
+        }
+
+        /// Online training from the phase-1 VAE, its checkpoints in `state`, after `warmup` env steps.
+        fn start(
+            &self,
+            state: &Path,
+            config: &OnlineVaeConfig,
+            schedule: VaeSchedule,
+            warmup: u64,
+        ) -> OnlineTraining {
+            std::fs::create_dir_all(state).unwrap();
+            let phase1 = self.dir.path().join("phase1");
+            OnlineTraining::start(&phase1, state, config, schedule, warmup, 0).unwrap()
+        }
+    }
+
+    /// Epochs of 10 env steps and batches of 4, so a test reaches versions in a few steps.
+    fn short_epochs() -> OnlineVaeConfig {
+        OnlineVaeConfig {
+            epoch_env_steps: 10,
+            batch_size: 4,
+            ..Default::default()
+        }
+    }
+
     fn replay() -> Mutex<Replay> {
         let task = wsc_tasks::Task::by_name("push1").unwrap();
         let config = ReplayConfig {
@@ -659,26 +694,11 @@ mod tests {
 
     #[test]
     fn a_round_trains_what_is_owed_and_every_latent_is_then_the_new_versions() {
-        let dir = tempfile::tempdir().unwrap();
-        let phase1 = dir.path().join("phase1");
-        pretrained(&phase1);
-        let state = dir.path().join("state");
-        std::fs::create_dir_all(&state).unwrap();
-        let config = OnlineVaeConfig {
-            epoch_env_steps: 10,
-            batch_size: 4,
-            ..Default::default()
-        };
+        let phase1 = Phase1::new();
+        let state = phase1.dir.path().join("state");
+        let config = short_epochs();
         let replay = replay();
-        let mut online = OnlineTraining::start(
-            &phase1,
-            &state,
-            &config,
-            VaeSchedule::CustomSchedule2,
-            20,
-            0,
-        )
-        .unwrap();
+        let mut online = phase1.start(&state, &config, VaeSchedule::CustomSchedule2, 20);
         let gate = online.gate(500);
         lock(&replay).train_vae_online(online.served_version(), gate);
         // 30 transitions: the warm-up (20) and one epoch of 10, so version 1 is 1000 batches.
@@ -731,15 +751,7 @@ mod tests {
         assert_eq!((batch.vae_version, batch.vae_newest), (1, 1));
 
         // A restart goes on from version 1 and its 1000 batches, with the same weights.
-        let again = OnlineTraining::start(
-            &phase1,
-            &state,
-            &config,
-            VaeSchedule::CustomSchedule2,
-            20,
-            0,
-        )
-        .unwrap();
+        let again = phase1.start(&state, &config, VaeSchedule::CustomSchedule2, 20);
         assert_eq!((again.served_version(), again.trainer.batches()), (1, 1000));
         let frames = &lock(&replay)
             .store()
@@ -758,24 +770,14 @@ mod tests {
 
     #[test]
     fn skewfit_scores_a_pool_with_the_served_version_then_each_new_transition() {
-        let dir = tempfile::tempdir().unwrap();
-        let phase1 = dir.path().join("phase1");
-        pretrained(&phase1);
-        let config = OnlineVaeConfig {
-            epoch_env_steps: 10,
-            batch_size: 4,
-            ..Default::default()
-        };
+        let phase1 = Phase1::new();
         let replay = replay();
-        let mut online = OnlineTraining::start(
-            &phase1,
-            dir.path(),
-            &config,
+        let mut online = phase1.start(
+            phase1.dir.path(),
+            &short_epochs(),
             VaeSchedule::CustomSchedule2,
             20,
-            0,
-        )
-        .unwrap();
+        );
         online.skew_images(SkewSettings {
             alpha: -1.0,
             start_epoch: 0,
@@ -831,14 +833,14 @@ mod tests {
 
     #[test]
     fn episodes_of_another_version_are_held_back_until_encoded() {
-        let dir = tempfile::tempdir().unwrap();
-        let phase1 = dir.path().join("phase1");
-        pretrained(&phase1);
+        let phase1 = Phase1::new();
         let replay = replay();
-        let config = OnlineVaeConfig::default();
-        let schedule = VaeSchedule::CustomSchedule;
-        let mut online =
-            OnlineTraining::start(&phase1, dir.path(), &config, schedule, 1_000_000, 0).unwrap();
+        let mut online = phase1.start(
+            phase1.dir.path(),
+            &OnlineVaeConfig::default(),
+            VaeSchedule::CustomSchedule,
+            1_000_000,
+        );
         let gate = online.gate(u64::MAX);
         lock(&replay).train_vae_online(online.served_version(), gate);
         // Encoded by a version this server does not serve (an actor that kept one a crash lost).
