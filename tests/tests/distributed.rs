@@ -621,8 +621,8 @@ fn evaluate_vae_goal_run(dir: &std::path::Path, p1: &Phase1, method: &str, vae: 
     assert!(d.is_finite() && d >= 0.0, "{report}");
     // The interpretability study in VAE space sweeps the two latent dimensions most correlated with
     // the puck's coordinates on the goal images. A VAE trained online for a minute on the frames of
-    // a few episodes can collapse (every latent constant on the goal images): eval records why and
-    // keeps its distances.
+    // a few episodes once had no latent with a finite Pearson with the puck's x (the cause was not
+    // reproduced): eval records why and keeps its distances.
     match report["interpretability"]["vae_dimensions"].as_array() {
         Some(swept) => {
             assert_eq!(swept.len(), 2, "{report}");

@@ -164,7 +164,7 @@ fn latent_vs_true_figure(
             continue;
         }
         bins.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let pearson = mean_pearson(runs).unwrap_or(f64::NAN);
+        let pearson = mean_pearson(&measured).unwrap_or(f64::NAN);
         let seeds = match measured.len() {
             1 => String::new(),
             n => format!(", mean of {n} runs"),
@@ -185,8 +185,7 @@ fn evaluated(runs: &[RunCurve]) -> Vec<&LatentVsTrue> {
 }
 
 /// The mean Pearson of the evaluated runs' goal-space against true distances; `None` with none.
-fn mean_pearson(runs: &[RunCurve]) -> Option<f64> {
-    let measured = evaluated(runs);
+fn mean_pearson(measured: &[&LatentVsTrue]) -> Option<f64> {
     (!measured.is_empty())
         .then(|| measured.iter().map(|m| m.pearson).sum::<f64>() / measured.len() as f64)
 }
@@ -282,7 +281,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             env_steps: last.map(|((x, _), _)| x),
             final_distance_mean: last.map(|((_, y), _)| y),
             final_distance_ci95: last.and_then(|(_, half)| half),
-            latent_vs_true_pearson: mean_pearson(runs),
+            latent_vs_true_pearson: mean_pearson(&evaluated(runs)),
         });
         figure.series.extend(series);
     }

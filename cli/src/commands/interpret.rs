@@ -278,7 +278,8 @@ pub struct GoalImages<'a> {
 pub enum Study {
     /// Not a Push task with two factors of interest.
     NotApplicable,
-    /// A VAE goal space with no latent dimension to sweep along (a collapsed encoder): why.
+    /// A VAE goal space with nothing to sweep along (too few goal images or latents, or no latent
+    /// with a finite Pearson with a factor, as a collapsed encoder gives): why.
     NothingToSweep(String),
     Measured(Interpretability),
 }
