@@ -41,5 +41,6 @@ fn main() {
         .file("csrc/spectral_norm.cpp")
         .file("csrc/adam.cpp")
         .file("csrc/cpu_support.cpp")
+        .file("csrc/thread_team.cpp")
         .compile("wsc_csrc");
 }

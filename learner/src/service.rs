@@ -66,6 +66,7 @@ pub fn serve(options: &LearnerOptions, shutdown: &Shutdown) -> anyhow::Result<()
         options.sac.clone(),
         config.seed,
     )?;
+    sac.split_sides(config.split_update)?;
     let mut state = State {
         updates: 0,
         version: 0,
