@@ -498,13 +498,17 @@ impl OnlineTraining {
                         .filter_map(|(g, s)| Some((g, s?)))
                         .unzip();
                     let size = transitions.len();
-                    let pool = SkewPool::new(
+                    let mut pool = SkewPool::new(
                         settings.alpha,
                         pending.version,
                         transitions,
                         scores,
                         pending.scored_until,
                     )?;
+                    // Nothing below the pool's first transition is evicted yet: this only builds
+                    // the distribution, so that the log line carries its entropy.
+                    pool.refresh(0);
+                    let skew = pool.stats(None);
                     r.install_skew_pool(pool);
                     if scoring.work.1 > 0.0 {
                         scoring.frames_per_s = Some(scoring.work.0 as f64 / scoring.work.1);
@@ -514,6 +518,9 @@ impl OnlineTraining {
                         version = pending.version,
                         transitions = size,
                         frames_per_s = scoring.frames_per_s,
+                        entropy_nats = skew.map(|s| s.entropy),
+                        normalized_entropy = skew.map(|s| s.normalized_entropy),
+                        max_probability = skew.map(|s| s.max_probability),
                         "Skew-Fit's pool scored"
                     );
                 }
