@@ -41,6 +41,5 @@ fn main() {
         .file("csrc/spectral_norm.cpp")
         .file("csrc/adam.cpp")
         .file("csrc/cpu_support.cpp")
-        .file("csrc/thread_team.cpp")
         .compile("wsc_csrc");
 }

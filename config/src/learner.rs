@@ -29,10 +29,6 @@ pub struct LearnerConfig {
     pub wait_log_every_s: Duration,
     /// Torch's intra-op threads for the updates; 0 keeps libtorch's default (all cores).
     pub torch_threads: i32,
-    /// Runs each update on the CPU as two halves on two threads, the policy's and the critics', each
-    /// with half of the intra-op threads, which meet twice per update instead of the whole team meeting
-    /// after every kernel (`wsc_models::sac`'s `split`). Needs at least two threads; ignored on a GPU.
-    pub split_update: bool,
     /// Where the updates run: `auto` takes a CUDA GPU when libtorch sees one.
     pub device: DeviceChoice,
     /// Seed of the network initialisation and of the updates' noise.
@@ -51,7 +47,6 @@ impl Default for LearnerConfig {
             stats_every_s: Duration::from_secs(2),
             wait_log_every_s: Duration::from_secs(10),
             torch_threads: 0,
-            split_update: true,
             device: DeviceChoice::Auto,
             seed: 0,
         }

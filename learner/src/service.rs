@@ -66,7 +66,6 @@ pub fn serve(options: &LearnerOptions, shutdown: &Shutdown) -> anyhow::Result<()
         options.sac.clone(),
         config.seed,
     )?;
-    sac.split_sides(config.split_update)?;
     let mut state = State {
         updates: 0,
         version: 0,

@@ -74,42 +74,6 @@ pub fn intra_op_threads() -> i32 {
     tch::get_num_threads()
 }
 
-/// The calling thread's intra-op team, set to a size of its own for as long as this lives (then put
-/// back). libtorch's `set_num_threads` sets MKL's count for every thread at once; a computation split
-/// over two threads of one process, each with its own team, needs a per-thread setting.
-pub struct ThreadTeam {
-    omp: i32,
-    mkl: i32,
-    /// The settings are the thread's own, so the guard must be dropped on it.
-    _on_this_thread: std::marker::PhantomData<*const ()>,
-}
-
-extern "C" {
-    fn wsc_set_thread_team(threads: i32, previous_omp: *mut i32, previous_mkl: *mut i32);
-    fn wsc_restore_thread_team(omp: i32, mkl: i32);
-}
-
-impl ThreadTeam {
-    /// Kernels the calling thread starts split their work over `threads` (at least 1).
-    pub fn set(threads: i32) -> Self {
-        let (mut omp, mut mkl) = (0, 0);
-        // SAFETY: two live out pointers; the entry point only sets thread-local counts.
-        unsafe { wsc_set_thread_team(threads, &mut omp, &mut mkl) };
-        Self {
-            omp,
-            mkl,
-            _on_this_thread: std::marker::PhantomData,
-        }
-    }
-}
-
-impl Drop for ThreadTeam {
-    fn drop(&mut self) {
-        // SAFETY: the values `wsc_set_thread_team` returned on this thread.
-        unsafe { wsc_restore_thread_team(self.omp, self.mkl) };
-    }
-}
-
 /// Undoes [`wait_passively`]'s setting for a program this process starts, so it runs with the
 /// defaults its own users have; a policy the user set is left as it is.
 pub fn restore_for_child(command: &mut std::process::Command) {

@@ -28,7 +28,6 @@ use crate::weights::{self, WeightsError};
 use crate::weights::{copy_into, sorted_variables};
 
 mod critic;
-mod split;
 use critic::TwinCritic;
 
 /// The hidden layers' arithmetic on this CPU (logged; see [`crate::cpu`]).
@@ -75,8 +74,6 @@ pub enum SacError {
     Weights(#[from] WeightsError),
     #[error(transparent)]
     Precision(#[from] PrecisionError),
-    #[error("could not start the critic side's thread of a split update: {0}")]
-    Thread(#[from] rayon::ThreadPoolBuildError),
 }
 
 /// `fanin_init` for hidden layers (U(+-1/sqrt(fan_in)), bias 0.1) and U(+-init_w) for output layers,
@@ -254,16 +251,6 @@ impl SacBatch {
         }
     }
 
-    /// The same batch, sharing its tensors' storage (a handle another thread can own).
-    fn shallow_clone(&self) -> SacBatch {
-        SacBatch {
-            inputs: self.inputs.shallow_clone(),
-            actions: self.actions.shallow_clone(),
-            rewards: self.rewards.shallow_clone(),
-            next_inputs: self.next_inputs.shallow_clone(),
-        }
-    }
-
     fn check(&self, input_dim: i64, action_dim: i64) -> Result<(), SacError> {
         let n = self.inputs.size()[0];
         let want = [
@@ -332,8 +319,6 @@ pub struct Sac {
     critic_opt: Adam,
     alpha_opt: Adam,
     updates: u64,
-    /// The second thread of a split update; `None`: the update runs on the caller's team.
-    sides: Option<split::Sides>,
 }
 
 impl Sac {
@@ -403,7 +388,6 @@ impl Sac {
             device,
             precision,
             updates: 0,
-            sides: None,
         })
     }
 
@@ -431,25 +415,16 @@ impl Sac {
     }
 
     fn finite(&self, what: &'static str, t: &Tensor) -> Result<f64, SacError> {
-        finite_value(what, t, self.updates + 1)
-    }
-
-    /// Splits each update over two threads with half the intra-op threads each ([`split`]), or
-    /// runs it on the calling thread's team; splitting needs the CPU and at least two threads.
-    pub fn split_sides(&mut self, split: bool) -> Result<(), SacError> {
-        let threads = tch::get_num_threads();
-        self.sides = if split && self.device == Device::Cpu && threads >= 2 {
-            Some(split::Sides::new(threads / 2)?)
+        let value = t.double_value(&[]);
+        if value.is_finite() {
+            Ok(value)
         } else {
-            None
-        };
-        match &self.sides {
-            Some(sides) => {
-                tracing::info!(%sides, "SAC updates split: policy and critics on two threads")
-            }
-            None => tracing::info!(threads, "SAC updates on one team of intra-op threads"),
+            Err(SacError::NonFinite {
+                what,
+                value,
+                update: self.updates + 1,
+            })
         }
-        Ok(())
     }
 
     /// One gradient step on every network, in rlkit's order: every loss is formed with the networks as
@@ -472,9 +447,6 @@ impl Sac {
             &moved
         };
         batch.check(self.input_dim, self.action_dim)?;
-        if self.sides.is_some() {
-            return self.update_split(batch);
-        }
         let c = self.config.clone();
         let sample = self.policy.net.sample(&batch.inputs);
 
@@ -634,20 +606,6 @@ impl Sac {
             .map_err(io_error(Path::new(&both)))?;
         self.updates = updates;
         Ok(())
-    }
-}
-
-/// `t`'s value, or the error that names it as not finite at update `update`.
-fn finite_value(what: &'static str, t: &Tensor, update: u64) -> Result<f64, SacError> {
-    let value = t.double_value(&[]);
-    if value.is_finite() {
-        Ok(value)
-    } else {
-        Err(SacError::NonFinite {
-            what,
-            value,
-            update,
-        })
     }
 }
 

@@ -306,17 +306,15 @@ struct Standalone {
 fn standalone_update(
     reply: Vec<u8>,
     sac: SacConfig,
-    learner: &wsc_config::learner::LearnerConfig,
+    device: wsc_config::device::DeviceChoice,
 ) -> anyhow::Result<Standalone> {
-    let device = wsc_models::device::resolve(learner.device, "device in [learner]")?;
-    let split = learner.split_update;
+    let device = wsc_models::device::resolve(device, "device in [learner]")?;
     let thread = std::thread::Builder::new()
         .name("standalone".into())
         .spawn(move || -> anyhow::Result<Standalone> {
             let first = decode_batch(&reply)?;
             let inputs = i64::from(first.latent_dim + first.goal_dim);
             let mut learner = Sac::on(device, inputs, i64::from(first.action_dim), sac, 0)?;
-            learner.split_sides(split)?;
             let mut update = || -> anyhow::Result<()> {
                 let batch = decode_batch(&reply)?;
                 learner.update(&wsc_learner::batch::to_tensors(&batch))?;
@@ -532,7 +530,7 @@ fn measure_one(
     eprintln!(
         "{actors} actor(s): timing {STANDALONE_UPDATES} updates alone on a batch from the loop"
     );
-    let standalone = standalone_update(reply, run_config.sac.clone(), &run_config.learner)?;
+    let standalone = standalone_update(reply, run_config.sac.clone(), run_config.learner.device)?;
     let updates_per_s = rate(u0, u1);
     Ok(Measured {
         env_steps_per_s: rate(i0, i1),

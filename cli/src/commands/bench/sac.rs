@@ -38,10 +38,6 @@ pub struct Args {
     /// Also time wsc with `precision = "bf16"` (bfloat16 hidden-layer products).
     #[arg(long)]
     bf16: bool,
-    /// Also time wsc with each update split over two threads (the policy and the critic side), each
-    /// with half the intra-op threads.
-    #[arg(long)]
-    split: bool,
     /// Alternate the implementations this many times and report medians (the machine is noisy).
     #[arg(long, default_value_t = 3)]
     rounds: usize,
@@ -84,38 +80,18 @@ pub(super) fn decode_batch(bytes: &[u8]) -> anyhow::Result<TransitionBatch> {
     }
 }
 
-/// One configuration of wsc's update that the bench times.
-#[derive(Debug, Clone, Copy)]
-struct Variant {
-    precision: Precision,
-    split: bool,
-}
-
-impl Variant {
-    fn name(self) -> &'static str {
-        match (self.precision, self.split) {
-            (Precision::F32, false) => "wsc (tch, decode + tensors + update)",
-            (Precision::F32, true) => "wsc, update split over two threads",
-            (Precision::Bf16, false) => "wsc, precision = \"bf16\"",
-            (Precision::Bf16, true) => "wsc, bf16, split over two threads",
-        }
-    }
-}
-
 /// Times `updates` updates of wsc's learner in `precision`: ms per update, of which fetching, updating.
 fn time_wsc(
     bytes: &[u8],
     device: Device,
-    variant: Variant,
+    precision: Precision,
     updates: usize,
 ) -> anyhow::Result<[f64; 3]> {
-    let Variant { precision, split } = variant;
     let config = SacConfig {
         precision: precision.into(),
         ..SacConfig::default()
     };
     let mut sac = Sac::on(device, 258, 2, config, 0)?;
-    sac.split_sides(split)?;
     // Returns the seconds spent fetching (decode + tensors) and updating.
     let mut update = || -> anyhow::Result<(f64, f64)> {
         let start = Instant::now();
@@ -166,28 +142,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         if device.is_cuda() { "cuda" } else { "cpu" }.into(),
     ];
     // Rounds alternate the implementations, so a slow minute of this shared machine hits all of them.
-    let mut variants = vec![Variant {
-        precision: Precision::F32,
-        split: false,
-    }];
+    let mut precisions = vec![Precision::F32];
     if args.bf16 {
-        variants.push(Variant {
-            precision: Precision::Bf16,
-            split: false,
-        });
+        precisions.push(Precision::Bf16);
     }
-    if args.split {
-        let split: Vec<Variant> = variants
-            .iter()
-            .map(|v| Variant { split: true, ..*v })
-            .collect();
-        variants.extend(split);
-    }
-    let mut wsc: Vec<Vec<[f64; 3]>> = vec![Vec::new(); variants.len()];
+    let mut wsc: Vec<Vec<[f64; 3]>> = vec![Vec::new(); precisions.len()];
     let mut torch = Vec::new();
     for round in 0..args.rounds {
-        for (times, &v) in wsc.iter_mut().zip(&variants) {
-            times.push(time_wsc(&bytes, device, v, args.updates)?);
+        for (times, &p) in wsc.iter_mut().zip(&precisions) {
+            times.push(time_wsc(&bytes, device, p, args.updates)?);
         }
         if !args.baseline.skip {
             torch.push(torch_baseline(
@@ -204,8 +167,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "implementation", "ms/update", args.rounds
     );
     let mut rows = Vec::new();
-    for (times, v) in wsc.iter().zip(&variants) {
-        let name = v.name();
+    for (times, p) in wsc.iter().zip(&precisions) {
+        let name = match p {
+            Precision::F32 => "wsc (tch, decode + tensors + update)",
+            Precision::Bf16 => "wsc, precision = \"bf16\"",
+        };
         let m = |i: usize| median(&mut times.iter().map(|t| t[i]).collect::<Vec<_>>());
         println!(
             "{name:<38} {:>10.2}  (fetch {:.2} + update {:.2})",
