@@ -3,8 +3,9 @@
 # with its own settings (compose's defaults: deploy/configs/quick.toml, the VAE trained online, each
 # baseline's own VAE). One run is about 80 min at 50,000 env steps on two Zen 1 AVX2 cores (WSC and
 # HER seed 0, results/push1-comparison.md), so the grid takes many sessions: it is resumable at two
-# levels. A finished run (its summary in results/push1-comparison/) is skipped; an unfinished one is started again with the same run name, and
-# deploy/compose resumes its processes from their checkpoints. Run it, commit what it wrote, repeat.
+# levels. A finished run (its summary in results/push1-comparison/) is skipped; an unfinished one is
+# started again with the same run name, and deploy/compose resumes its processes from their
+# checkpoints. Run it, commit what it wrote, repeat.
 #
 # Usage: [BUDGET=50000] [RUNS=N] results/push1-comparison.sh [METHOD ...]
 #   METHOD: wsc her rig skewfit (default: all four, seed by seed so a partial grid has every method);
