@@ -12,7 +12,8 @@
 #           skewfit-pred and skewfit-dr when named
 #   RUNS:   stop after this many finished runs (default: the whole grid)
 # Writes runs/push1-cmp-METHOD-sSEED/ and results/push1-comparison/METHOD-sSEED.json (the run's
-# eval.json with the CPU and the commit), then, once any runs are finished, curves.png, curves.json
+# eval.json with the CPU, the commit it first started on and every start in `starts`; each start is
+# appended to runs/push1-cmp-METHOD-sSEED.starts as it happens), then, once any runs are finished, curves.png, curves.json
 # and curves-latent-vs-true.png over them (`wsc curves`: seeds as a band).
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -44,22 +45,26 @@ for seed in 0 1 2; do
       -e "s/^\[actor\]$/[actor]\nseed = $seed/" deploy/configs/quick.toml >"$config"
     grep -c "^seed = $seed$" "$config" | grep -qx 3 || { say "could not set the seeds in $config"; exit 1; }
     say "$name: starting (or resuming) at budget $budget"
-    started=$(date -u +%FT%TZ)
-    # The code the run starts on: commits made while it runs must not be credited with it.
-    commit=$(git rev-parse --short HEAD)
-    deploy/compose up --run "$name" --env push1 --method "$method" --budget "$budget" --config "$config"
     run="$repo/runs/$name"
+    # Every start of the run, with the code it started on, one "COMMIT TIME" line each: a resumed run
+    # is credited with all of them, and commits made while it runs with none. A run folder that is
+    # gone means a fresh run, so its history starts again.
+    starts="$repo/runs/$name.starts"
+    [ -d "$run" ] || : >"$starts"
+    printf '%s %s\n' "$(git rev-parse --short HEAD)" "$(date -u +%FT%TZ)" >>"$starts"
+    deploy/compose up --run "$name" --env push1 --method "$method" --budget "$budget" --config "$config"
     if [ ! -s "$run/eval.json" ]; then
       say "$name: stopped before its evaluation (no $run/eval.json); the same command resumes it"
       exit 1
     fi
-    python3 - "$run/eval.json" "$summary" "$method" "$seed" "$budget" "$cpu" "$family" "$model" "$commit" "$started" <<'PY'
+    python3 - "$run/eval.json" "$summary" "$method" "$seed" "$budget" "$cpu" "$family" "$model" "$starts" <<'PY'
 import json, sys
-src, dst, method, seed, budget, cpu, family, model, commit, started = sys.argv[1:]
+src, dst, method, seed, budget, cpu, family, model, starts_file = sys.argv[1:]
 report = json.load(open(src))
+starts = [dict(zip(("commit", "started"), line.split())) for line in open(starts_file) if line.strip()]
 json.dump({"method": method, "seed": int(seed), "budget_env_steps": int(budget),
-           "cpu": f"{cpu} (family {family} model {model})", "commit": commit,
-           "started": started, "eval": report}, open(dst, "w"), indent=1)
+           "cpu": f"{cpu} (family {family} model {model})", "commit": starts[0]["commit"],
+           "started": starts[0]["started"], "starts": starts, "eval": report}, open(dst, "w"), indent=1)
 PY
     say "$name: finished; $summary"
     finished=$((finished + 1))
