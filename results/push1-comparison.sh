@@ -13,8 +13,10 @@
 #   RUNS:   stop after this many finished runs (default: the whole grid)
 # Writes runs/push1-cmp-METHOD-sSEED/ and results/push1-comparison/METHOD-sSEED.json (the run's
 # eval.json with the CPU, the commit it first started on and every start in `starts`; each start is
-# appended to runs/push1-cmp-METHOD-sSEED.starts as it happens), then, once any runs are finished, curves.png, curves.json
-# and curves-latent-vs-true.png over them (`wsc curves`: seeds as a band).
+# appended to runs/push1-cmp-METHOD-sSEED.starts as it happens) and the run's curve inputs in
+# results/push1-comparison/runs/METHOD-sSEED/ (run.json, run.toml, learner/metrics.jsonl, eval.json), then,
+# once any runs are finished, curves.png, curves.json and curves-latent-vs-true.png over them (`wsc
+# curves`: seeds as a band).
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$repo"
@@ -38,12 +40,16 @@ for seed in 0 1 2; do
       say "$name: done ($summary)"
       continue
     fi
-    # quick.toml with this seed for the replay, the learner and the actors.
+    # quick.toml with this seed for the replay, the learner and the actors, and the learner's arithmetic
+    # fixed at fp32: `auto` would take bf16 on a CPU with native bf16, and the seeds of one method run on
+    # whichever machines the sessions get.
     config="$repo/runs/$name.toml"
     mkdir -p "$repo/runs"
     sed -e "s/^\[replay\]$/[replay]\nseed = $seed/" -e "s/^\[learner\]$/[learner]\nseed = $seed/" \
-      -e "s/^\[actor\]$/[actor]\nseed = $seed/" deploy/configs/quick.toml >"$config"
+      -e "s/^\[actor\]$/[actor]\nseed = $seed/" -e 's/^\[sac\]$/[sac]\nprecision = "f32"/' \
+      deploy/configs/quick.toml >"$config"
     grep -c "^seed = $seed$" "$config" | grep -qx 3 || { say "could not set the seeds in $config"; exit 1; }
+    grep -qx 'precision = "f32"' "$config" || { say "could not set the precision in $config"; exit 1; }
     say "$name: starting (or resuming) at budget $budget"
     run="$repo/runs/$name"
     # Every start of the run, with the code it started on, one "COMMIT TIME" line each: a resumed run
@@ -66,6 +72,14 @@ json.dump({"method": method, "seed": int(seed), "budget_env_steps": int(budget),
            "cpu": f"{cpu} (family {family} model {model})", "commit": starts[0]["commit"],
            "started": starts[0]["started"], "starts": starts, "eval": report}, open(dst, "w"), indent=1)
 PY
+    # What `wsc curves` reads from a run, kept beside the summary: the run folder stays on the machine
+    # that ran it, and a figure over every seed must not depend on all of them being on one machine.
+    kept="$out/runs/$method-s$seed"
+    mkdir -p "$kept/learner"
+    cp "$run/learner/metrics.jsonl" "$kept/learner/"
+    cp "$run/eval.json" "$kept/"
+    cp "$run/run.toml" "$kept/"
+    cp "$run/run.json" "$kept/"  # its learner and config paths are relative to the run folder
     say "$name: finished; $summary"
     finished=$((finished + 1))
     if [ "$limit" -gt 0 ] && [ "$finished" -ge "$limit" ]; then
@@ -74,12 +88,27 @@ PY
   done
 done
 
+# The figure covers a finished run through its kept curve inputs, else through its run folder. Where
+# some finished run has neither (it ran on another machine before its inputs were kept), the committed
+# curves.png stays as drawn over the runs it names, and this draws curves-kept.png over the rest.
 runs=()
+missing=()
 for summary in "$out"/*-s*.json; do
   [ -e "$summary" ] || continue
   base=$(basename "$summary" .json)
-  [ -d "$repo/runs/push1-cmp-$base" ] && runs+=(--run "$repo/runs/push1-cmp-$base")
+  if [ -s "$out/runs/$base/run.json" ]; then
+    runs+=(--run "$out/runs/$base")
+  elif [ -d "$repo/runs/push1-cmp-$base" ]; then
+    runs+=(--run "$repo/runs/push1-cmp-$base")
+  else
+    missing+=("$base")
+  fi
 done
+figure="$out/curves.png"
+if [ ${#missing[@]} -gt 0 ]; then
+  say "no curve inputs here for ${missing[*]}: curves.png is left as it is; drawing curves-kept.png"
+  figure="$out/curves-kept.png"
+fi
 if [ ${#runs[@]} -gt 0 ]; then
-  target/debug/wsc curves "${runs[@]}" --out "$out/curves.png"
+  target/debug/wsc curves "${runs[@]}" --out "$figure"
 fi
