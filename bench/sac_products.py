@@ -6,7 +6,9 @@ critics on (s, a) and of both critics' upper layers on (s, pi(s)); the weight an
 the backward pass forms. The output layers (2 or 1 columns wide) are left out. Nothing else of the update
 is run, so the time is what the arithmetic costs at torch's BLAS speed on this CPU.
 
-Usage: python bench/sac_products.py [--threads N] [--batch B]; prints one JSON line.
+Usage: python bench/sac_products.py [--threads N] [--batch B] [--dtype float32|bfloat16]; prints one JSON
+line. bfloat16 runs every product in bf16 (fp32 accumulation inside the kernels), a floor for
+`precision = "bf16"`, which keeps the output layers, losses and optimiser in fp32.
 """
 
 import argparse
@@ -48,9 +50,11 @@ def main():
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--iters", type=int, default=100)
+    parser.add_argument("--dtype", choices=["float32", "bfloat16"], default="float32")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    products = [(torch.randn(m, k), torch.randn(k, n)) for m, k, n in shapes(args.batch)]
+    dtype = getattr(torch, args.dtype)
+    products = [(torch.randn(m, k, dtype=dtype), torch.randn(k, n, dtype=dtype)) for m, k, n in shapes(args.batch)]
     flop = sum(2 * a.shape[0] * a.shape[1] * b.shape[1] for a, b in products)
     for _ in range(20):
         for a, b in products:
@@ -66,6 +70,7 @@ def main():
         "ms_per_update": seconds * 1e3,
         "gflop_per_s": flop / seconds / 1e9,
         "threads": torch.get_num_threads(),
+        "dtype": args.dtype,
         "torch": torch.__version__,
     }))
 

@@ -39,11 +39,18 @@ pub enum Bf16Support {
     Missing,
 }
 
-impl Bf16Support {
-    /// This CPU's, asked of libtorch once per process.
-    pub fn of_this_cpu() -> Self {
-        static SUPPORT: OnceLock<Bf16Support> = OnceLock::new();
-        *SUPPORT.get_or_init(|| {
+/// What libtorch reported about this CPU's bf16, asked once per process.
+#[derive(Debug, Clone, Copy)]
+struct Bf16Probe {
+    support: Bf16Support,
+    avx512_bf16: bool,
+    amx_bf16: bool,
+}
+
+impl Bf16Probe {
+    fn of_this_cpu() -> Self {
+        static PROBE: OnceLock<Bf16Probe> = OnceLock::new();
+        *PROBE.get_or_init(|| {
             let (mut onednn, mut avx512_bf16, mut amx_bf16) = (false, false, false);
             // SAFETY: the entry point writes the three flags and returns null, or returns a strdup'd
             // message that we free.
@@ -52,14 +59,41 @@ impl Bf16Support {
                 // SAFETY: as above, a C string from strdup.
                 let message = unsafe { crate::native::take_string(error) };
                 tracing::warn!(%message, "could not ask libtorch about bf16; taking it as missing");
-                return Bf16Support::Missing;
+                return Bf16Probe {
+                    support: Bf16Support::Missing,
+                    avx512_bf16: false,
+                    amx_bf16: false,
+                };
             }
-            match (onednn, avx512_bf16 || amx_bf16) {
+            let support = match (onednn, avx512_bf16 || amx_bf16) {
                 (false, _) => Bf16Support::Missing,
                 (true, true) => Bf16Support::Native,
                 (true, false) => Bf16Support::Emulated,
+            };
+            Bf16Probe {
+                support,
+                avx512_bf16,
+                amx_bf16,
             }
         })
+    }
+
+    /// The support with, where native, the dot-product units libtorch reports: for the benchmark
+    /// records, since the two native kinds differ several-fold in speed.
+    fn describe(self) -> &'static str {
+        match (self.support, self.amx_bf16, self.avx512_bf16) {
+            (Bf16Support::Native, true, true) => "native bf16 (AMX-BF16 and AVX512-BF16)",
+            (Bf16Support::Native, true, false) => "native bf16 (AMX-BF16)",
+            (Bf16Support::Native, false, _) => "native bf16 (AVX512-BF16, no AMX)",
+            (support, _, _) => support.describe(),
+        }
+    }
+}
+
+impl Bf16Support {
+    /// This CPU's, asked of libtorch once per process.
+    pub fn of_this_cpu() -> Self {
+        Bf16Probe::of_this_cpu().support
     }
 
     fn describe(self) -> &'static str {
@@ -79,22 +113,43 @@ impl Bf16Support {
 pub fn model_name() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|info| {
-            info.lines()
-                .find_map(|l| l.strip_prefix("model name"))
-                .and_then(|rest| rest.split_once(':'))
-                .map(|(_, name)| name.trim().to_owned())
-        })
+        .and_then(|info| cpuinfo_field(&info, "model name"))
         .unwrap_or_else(|| "unknown CPU".to_owned())
+}
+
+/// The model name with its family, model and stepping: virtual machines often report a bare
+/// "AMD EPYC", which names no generation.
+fn model_with_family(cpuinfo: &str) -> String {
+    let name = cpuinfo_field(cpuinfo, "model name").unwrap_or_else(|| "unknown CPU".to_owned());
+    match (
+        cpuinfo_field(cpuinfo, "cpu family"),
+        cpuinfo_field(cpuinfo, "model"),
+        cpuinfo_field(cpuinfo, "stepping"),
+    ) {
+        (Some(family), Some(model), Some(stepping)) => {
+            format!("{name} (family {family} model {model} stepping {stepping})")
+        }
+        _ => name,
+    }
+}
+
+/// The first value of `key` in `/proc/cpuinfo` text (the key exactly, so `model` is not `model name`).
+fn cpuinfo_field(cpuinfo: &str, key: &str) -> Option<String> {
+    cpuinfo.lines().find_map(|line| {
+        let (k, v) = line.split_once(':')?;
+        (k.trim() == key).then(|| v.trim().to_owned())
+    })
 }
 
 /// One line naming the CPU, its bf16 support and the vector paths the kernels took, printed beside every
 /// benchmark figure.
 pub fn summary() -> String {
+    let probe = Bf16Probe::of_this_cpu();
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
     format!(
         "CPU: {}; {}; wsc's Adam kernel: {}",
-        model_name(),
-        Bf16Support::of_this_cpu().describe(),
+        model_with_family(&cpuinfo),
+        probe.describe(),
         crate::adam::vector_path()
     )
 }
@@ -231,6 +286,17 @@ mod tests {
         );
         assert!(message.contains("drop --bf16"), "{message}");
         assert!(!message.contains('\n'), "{message}");
+    }
+
+    #[test]
+    fn the_record_names_family_model_and_stepping() {
+        let cpuinfo = "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\n\
+                       model name\t: AMD EPYC\nstepping\t: 1\n\nprocessor\t: 1\nmodel\t\t: 9\n";
+        assert_eq!(
+            model_with_family(cpuinfo),
+            "AMD EPYC (family 26 model 2 stepping 1)"
+        );
+        assert_eq!(model_with_family("model name\t: X\n"), "X");
     }
 
     #[test]
