@@ -89,7 +89,11 @@ impl Encoder {
 
     /// Mean and standard deviation (softplus + 1e-8) of q(z | x) for images in [0, 1], NCHW.
     pub fn forward(&self, x: &Tensor, train: bool) -> (Tensor, Tensor) {
-        let p = self.precision;
+        self.forward_in(x, train, self.precision)
+    }
+
+    /// [`Self::forward`] in the given arithmetic, whatever the encoder trains in.
+    fn forward_in(&self, x: &Tensor, train: bool, p: Precision) -> (Tensor, Tensor) {
         let h = run_convs(&self.convs, x, train, p);
         let h = self
             .hidden
@@ -597,9 +601,11 @@ fn set_trainable(vs: &nn::VarStore, on: bool) {
     }
 }
 
-/// Encoder means, in batches, evaluation mode.
+/// Encoder means, in batches, evaluation mode, in fp32: the encoder is saved and used in fp32
+/// (`wsc encode`, the policy's goal space), so the correlations recorded during bf16 training are
+/// the ones its users get.
 pub fn encode_means(encoder: &Encoder, images: &Tensor) -> Tensor {
-    crate::compute::in_batches(images, |x| encoder.forward(x, false).0)
+    crate::compute::in_batches(images, |x| encoder.forward_in(x, false, Precision::F32).0)
 }
 
 /// -mean over the batch of log N(z; mean, diag std^2), summed over dimensions.
