@@ -111,16 +111,22 @@ impl Bf16Support {
 
 /// The CPU's model name (`/proc/cpuinfo`), for messages and for the records next to every figure.
 pub fn model_name() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|info| cpuinfo_field(&info, "model name"))
-        .unwrap_or_else(|| "unknown CPU".to_owned())
+    name_in(&cpuinfo())
+}
+
+/// This machine's `/proc/cpuinfo`, empty where there is none (the names then say "unknown CPU").
+fn cpuinfo() -> String {
+    std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default()
+}
+
+fn name_in(cpuinfo: &str) -> String {
+    cpuinfo_field(cpuinfo, "model name").unwrap_or_else(|| "unknown CPU".to_owned())
 }
 
 /// The model name with its family, model and stepping: virtual machines often report a bare
 /// "AMD EPYC", which names no generation.
 fn model_with_family(cpuinfo: &str) -> String {
-    let name = cpuinfo_field(cpuinfo, "model name").unwrap_or_else(|| "unknown CPU".to_owned());
+    let name = name_in(cpuinfo);
     match (
         cpuinfo_field(cpuinfo, "cpu family"),
         cpuinfo_field(cpuinfo, "model"),
@@ -145,10 +151,9 @@ fn cpuinfo_field(cpuinfo: &str, key: &str) -> Option<String> {
 /// benchmark figure.
 pub fn summary() -> String {
     let probe = Bf16Probe::of_this_cpu();
-    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
     format!(
         "CPU: {}; {}; wsc's Adam kernel: {}",
-        model_with_family(&cpuinfo),
+        model_with_family(&cpuinfo()),
         probe.describe(),
         crate::adam::vector_path()
     )
