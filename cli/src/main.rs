@@ -59,7 +59,7 @@ enum Command {
     /// Evaluate a run's policy on held-out goal images (true goal distance) and plot its curve.
     Eval(commands::eval::Args),
     /// Learning curves of several runs of one task in one figure, seeds of a method as a mean with
-    /// its 95% confidence band.
+    /// a band (the seeds' spread, or the mean's 95% confidence interval).
     Curves(commands::curves::Args),
     /// Benchmarks that print their figure next to a baseline run in the same invocation.
     #[command(subcommand)]

@@ -75,8 +75,29 @@ fn run_folder(
     }
 }
 
+/// `wsc curves` over `runs` with `extra` arguments: its stdout and the summary it wrote beside `out`.
+fn curves(runs: &[&Path], out: &Path, extra: &[&str]) -> (String, serde_json::Value) {
+    let mut args = vec!["curves".to_string()];
+    for run in runs {
+        args.extend(["--run".to_string(), run.to_str().unwrap().to_string()]);
+    }
+    args.extend(["--out".to_string(), out.to_str().unwrap().to_string()]);
+    args.extend(extra.iter().map(|a| a.to_string()));
+    let o = wsc(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let summary =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    (stdout, summary)
+}
+
 #[test]
-fn seeds_of_a_method_become_a_mean_with_its_confidence_interval() {
+fn seeds_of_a_method_become_a_mean_with_the_band_asked_for() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let wsc_curve = |i: u64| 0.2 - 0.01 * i as f64;
@@ -85,59 +106,70 @@ fn seeds_of_a_method_become_a_mean_with_its_confidence_interval() {
         wsc_curve(i) + 0.02
     });
     run_folder(&d.join("rig-0"), "push1", "rig", None, |_| 0.15);
+    let runs = [d.join("wsc-0"), d.join("rig-0"), d.join("wsc-1")];
+    let runs: Vec<&Path> = runs.iter().map(|p| p.as_path()).collect();
     let out = d.join("figures/push1.png");
     std::fs::create_dir_all(out.parent().unwrap()).unwrap();
-    let o = wsc(&[
-        "curves",
-        "--run",
-        d.join("wsc-0").to_str().unwrap(),
-        "--run",
-        d.join("rig-0").to_str().unwrap(),
-        "--run",
-        d.join("wsc-1").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+
+    // The defaults: each run smoothed over 5 points, the band from the lowest seed to the highest.
+    let (stdout, summary) = curves(&runs, &out, &[]);
     let png = std::fs::read(&out).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     let width = u32::from_be_bytes(png[16..20].try_into().unwrap());
     assert!(width >= 600, "{width}");
-
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
-            .unwrap();
     assert_eq!(summary["task"], "push1");
+    assert_eq!(summary["band"], "range");
+    assert_eq!(summary["smooth"], 5);
     assert!((summary["before_acting"].as_f64().unwrap() - 0.21).abs() < 1e-12);
     let methods = summary["methods"].as_array().unwrap();
-    let of = |m: &str| methods.iter().find(|x| x["method"] == m).unwrap();
+    let of = |m: &str| methods.iter().find(|x| x["method"] == m).unwrap().clone();
     let wsc = of("wsc");
     assert_eq!(wsc["runs"].as_array().unwrap().len(), 2);
     assert_eq!(wsc["env_steps"].as_f64(), Some(8000.0));
-    // At 8000 steps the seeds are at 0.12 and 0.14: mean 0.13; the standard deviation is
-    // 0.02 / sqrt(2), so the 95% half-width is t(1) * sd / sqrt(2) = 12.706 * 0.01.
+    // The last point's moving mean is over the last three (0.13 and 0.15 on the straight lines), so
+    // the mean is 0.14 and the band 0.13 to 0.15.
     let mean = wsc["final_distance_mean"].as_f64().unwrap();
-    let half = wsc["final_distance_ci95"].as_f64().unwrap();
-    assert!((mean - 0.13).abs() < 1e-9, "{mean}");
-    assert!((half - 0.12706).abs() < 1e-9, "{half}");
+    let band = wsc["final_distance_band"].as_array().unwrap();
+    assert!((mean - 0.14).abs() < 1e-9, "{mean}");
+    assert!((band[0].as_f64().unwrap() - 0.13).abs() < 1e-9, "{band:?}");
+    assert!((band[1].as_f64().unwrap() - 0.15).abs() < 1e-9, "{band:?}");
     // The seeds' Pearsons (0.8 and 0.82 as run_folder writes them) averaged; RIG was not evaluated.
     let pearson = wsc["latent_vs_true_pearson"].as_f64().unwrap();
     assert!((pearson - 0.81).abs() < 1e-9, "{pearson}");
     let rig = of("rig");
     assert_eq!(rig["runs"].as_array().unwrap().len(), 1);
     assert!((rig["final_distance_mean"].as_f64().unwrap() - 0.15).abs() < 1e-12);
-    assert!(rig["final_distance_ci95"].is_null());
+    assert!(rig["final_distance_band"].is_null());
     assert!(rig["latent_vs_true_pearson"].is_null());
     let latent = std::fs::read(d.join("figures/push1-latent-vs-true.png")).unwrap();
     assert_eq!(&latent[..8], b"\x89PNG\r\n\x1a\n");
     assert!(
         stdout.contains("WSC: 2 run(s)") && stdout.contains("RIG: 1 run(s)"),
         "{stdout}"
+    );
+
+    // Unsmoothed with the mean's 95% interval: at 8000 steps the seeds are at 0.12 and 0.14, mean
+    // 0.13; their standard deviation is 0.02 / sqrt(2), so the half-width is t(1) * sd / sqrt(2) =
+    // 12.706 * 0.01.
+    let (_, summary) = curves(&runs, &out, &["--band", "ci95", "--smooth", "1"]);
+    assert_eq!(summary["band"], "ci95");
+    let wsc = summary["methods"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|x| x["method"] == "wsc")
+        .unwrap()
+        .clone();
+    let mean = wsc["final_distance_mean"].as_f64().unwrap();
+    let band = wsc["final_distance_band"].as_array().unwrap();
+    assert!((mean - 0.13).abs() < 1e-9, "{mean}");
+    assert!(
+        (band[0].as_f64().unwrap() - (0.13 - 0.12706)).abs() < 1e-9,
+        "{band:?}"
+    );
+    assert!(
+        (band[1].as_f64().unwrap() - (0.13 + 0.12706)).abs() < 1e-9,
+        "{band:?}"
     );
 }
 

@@ -16,8 +16,9 @@
 //! # Ok::<(), wsc_plots::PlotError>(())
 //! ```
 //!
-//! Several seeds of one configuration become one [`Series`] with a 95% confidence band through
-//! [`across_seeds`].
+//! Several seeds of one configuration become one [`Series`] with a band (the seeds' spread or the
+//! mean's 95% confidence interval, [`SeedBand`]) through [`across_seeds`]; [`moving_mean`] smooths a
+//! noisy curve first.
 //!
 //! A line figure's x axis spans its data exactly; its y axis adds 5% above and below and starts at
 //! 0 when no value is negative, unless [`LineFigure::y_range`] fixes it.
@@ -45,7 +46,7 @@ pub use line_figure::{
 pub use palette::series_colour;
 pub use png_file::partial_path;
 pub use raster::{RgbImage, RgbView};
-pub use seeds::across_seeds;
+pub use seeds::{across_seeds, moving_mean, SeedBand};
 pub use trajectory_figure::{
     render_trajectory_figure, write_trajectory_figure, Trajectory, TrajectoryFigure,
 };

@@ -1,6 +1,8 @@
-//! Several runs of one configuration (seeds) as one line with a band: the mean across runs, shaded by
-//! its 95% confidence interval (Student's t with n - 1 degrees of freedom), the convention of the
-//! paper's tables ("95% confidence over 5 seeds").
+//! Several runs of one configuration (seeds) as one line with a band: the mean across runs, shaded
+//! either by the seeds' spread (lowest to highest, what a handful of seeds can show honestly) or by the
+//! mean's 95% confidence interval (Student's t with n - 1 degrees of freedom, the convention of the
+//! paper's tables, "95% confidence over 5 seeds"; with two seeds its t of 12.7 makes it wider than
+//! anything the runs did).
 //!
 //! Runs log at their own env-step counts, so each run's curve is interpolated linearly onto a common
 //! grid over the steps every run covers; no run is extrapolated past its last point.
@@ -10,10 +12,33 @@ use crate::{BandPoint, Series};
 /// Points of the common grid.
 const GRID_POINTS: usize = 50;
 
+/// What the band around a mean across seeds shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SeedBand {
+    /// From the lowest seed to the highest at each step.
+    Range,
+    /// The mean's two-sided 95% confidence interval.
+    Ci95,
+}
+
+impl SeedBand {
+    /// How a legend names the band.
+    pub fn describe(self) -> &'static str {
+        match self {
+            SeedBand::Range => "band: lowest to highest",
+            SeedBand::Ci95 => "95% CI",
+        }
+    }
+}
+
 /// The mean of `runs` (each a curve of (x, y) points with increasing x) as a series named `name`,
-/// with its 95% confidence band when there are at least two runs. `None` when the runs share no x
-/// range (or a run has no finite point).
-pub fn across_seeds(name: impl Into<String>, runs: &[Vec<(f64, f64)>]) -> Option<Series> {
+/// with `band` around it when there are at least two runs. `None` when the runs share no x range (or
+/// a run has no finite point).
+pub fn across_seeds(
+    name: impl Into<String>,
+    runs: &[Vec<(f64, f64)>],
+    band: SeedBand,
+) -> Option<Series> {
     let runs: Vec<Vec<(f64, f64)>> = runs
         .iter()
         .map(|run| {
@@ -48,20 +73,39 @@ pub fn across_seeds(name: impl Into<String>, runs: &[Vec<(f64, f64)>]) -> Option
     let n = runs.len() as f64;
     let t = student_t_975(runs.len() - 1);
     let mut points = Vec::with_capacity(grid.len());
-    let mut band = Vec::with_capacity(grid.len());
+    let mut shade = Vec::with_capacity(grid.len());
     for &x in &grid {
         let ys: Vec<f64> = runs.iter().map(|r| interpolate(r, x)).collect();
         let mean = ys.iter().sum::<f64>() / n;
-        let variance = ys.iter().map(|y| (y - mean).powi(2)).sum::<f64>() / (n - 1.0);
-        let half = t * (variance / n).sqrt();
+        let (lo, hi) = match band {
+            SeedBand::Range => (
+                ys.iter().copied().fold(f64::INFINITY, f64::min),
+                ys.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            ),
+            SeedBand::Ci95 => {
+                let variance = ys.iter().map(|y| (y - mean).powi(2)).sum::<f64>() / (n - 1.0);
+                let half = t * (variance / n).sqrt();
+                (mean - half, mean + half)
+            }
+        };
         points.push((x, mean));
-        band.push(BandPoint {
-            x,
-            lo: mean - half,
-            hi: mean + half,
-        });
+        shade.push(BandPoint { x, lo, hi });
     }
-    Some(Series::new(name, points).with_band(band))
+    Some(Series::new(name, points).with_band(shade))
+}
+
+/// `run` smoothed by a centred moving mean over `window` points (an even window is widened by one);
+/// near the ends the mean is over the points there are, so no x is lost. A window of 0 or 1 leaves
+/// the run as it is.
+pub fn moving_mean(run: &[(f64, f64)], window: usize) -> Vec<(f64, f64)> {
+    let half = window / 2;
+    (0..run.len())
+        .map(|i| {
+            let near = &run[i.saturating_sub(half)..(i + half + 1).min(run.len())];
+            let mean = near.iter().map(|p| p.1).sum::<f64>() / near.len() as f64;
+            (run[i].0, mean)
+        })
+        .collect()
 }
 
 /// `run` at `x`, linear between its neighbours; `x` must lie within the run's range.
@@ -110,7 +154,7 @@ mod tests {
     fn two_seeds_give_their_mean_and_the_t_interval() {
         let low = vec![(0.0, 1.0), (10.0, 1.0)];
         let high = vec![(0.0, 3.0), (10.0, 3.0)];
-        let series = across_seeds("WSC", &[low, high]).unwrap();
+        let series = across_seeds("WSC", &[low, high], SeedBand::Ci95).unwrap();
         let band = series.band.as_ref().unwrap();
         assert_eq!(series.points.len(), GRID_POINTS);
         assert_eq!(band.len(), GRID_POINTS);
@@ -131,7 +175,7 @@ mod tests {
         let a = vec![(0.0, 0.0), (4.0, 4.0), (10.0, 10.0)];
         let b = vec![(2.0, 2.0), (7.0, 7.0), (12.0, 12.0)];
         let c = vec![(1.0, 1.0), (9.0, 9.0), (11.0, 11.0)];
-        let series = across_seeds("RIG", &[a, b, c]).unwrap();
+        let series = across_seeds("RIG", &[a, b, c], SeedBand::Ci95).unwrap();
         let first = series.points[0];
         let last = series.points[series.points.len() - 1];
         assert!(
@@ -147,14 +191,61 @@ mod tests {
     #[test]
     fn one_seed_is_its_own_line_and_disjoint_runs_have_no_mean() {
         let only = vec![(0.0, 1.0), (5.0, 0.5), (f64::NAN, 2.0)];
-        let series = across_seeds("one", std::slice::from_ref(&only)).unwrap();
+        let series = across_seeds("one", std::slice::from_ref(&only), SeedBand::Range).unwrap();
         assert_eq!(series.points, vec![(0.0, 1.0), (5.0, 0.5)]);
         assert!(series.band.is_none());
         let early = vec![(0.0, 1.0), (1.0, 1.0)];
         let late = vec![(2.0, 1.0), (3.0, 1.0)];
-        assert!(across_seeds("x", &[early, late]).is_none());
-        assert!(across_seeds("x", &[]).is_none());
-        assert!(across_seeds("x", &[vec![], vec![(0.0, 1.0)]]).is_none());
+        assert!(across_seeds("x", &[early, late], SeedBand::Range).is_none());
+        assert!(across_seeds("x", &[], SeedBand::Range).is_none());
+        assert!(across_seeds("x", &[vec![], vec![(0.0, 1.0)]], SeedBand::Range).is_none());
+    }
+
+    #[test]
+    fn the_range_band_spans_the_lowest_and_highest_seed() {
+        let runs = [
+            vec![(0.0, 0.10), (10.0, 0.30)],
+            vec![(0.0, 0.20), (10.0, 0.00)],
+            vec![(0.0, 0.60), (10.0, 0.15)],
+        ];
+        let series = across_seeds("SkewFit", &runs, SeedBand::Range).unwrap();
+        let band = series.band.as_ref().unwrap();
+        assert!(close(series.points[0].1, 0.3) && close(band[0].lo, 0.1) && close(band[0].hi, 0.6));
+        let last = GRID_POINTS - 1;
+        assert!(close(series.points[last].1, 0.15));
+        assert!(
+            close(band[last].lo, 0.0) && close(band[last].hi, 0.3),
+            "{:?}",
+            band[last]
+        );
+        // Between the logged steps each run is interpolated first, then the band taken.
+        for (p, b) in series.points.iter().zip(band) {
+            let f = p.0 / 10.0;
+            let ys = [0.1 + 0.2 * f, 0.2 - 0.2 * f, 0.6 - 0.45 * f];
+            let lo = ys.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            assert!(close(b.lo, lo) && close(b.hi, hi), "{b:?} at {f}");
+            assert!(close(p.1, ys.iter().sum::<f64>() / 3.0), "{p:?}");
+        }
+    }
+
+    #[test]
+    fn the_moving_mean_is_centred_and_keeps_every_step() {
+        let run = vec![(0.0, 3.0), (1.0, 0.0), (2.0, 6.0), (3.0, 3.0), (4.0, 9.0)];
+        let smooth = moving_mean(&run, 3);
+        let expected = [(0.0, 1.5), (1.0, 3.0), (2.0, 3.0), (3.0, 6.0), (4.0, 6.0)];
+        assert_eq!(smooth.len(), run.len());
+        for (got, want) in smooth.iter().zip(expected) {
+            assert!(
+                close(got.0, want.0) && close(got.1, want.1),
+                "{got:?} {want:?}"
+            );
+        }
+        assert_eq!(moving_mean(&run, 1), run);
+        assert_eq!(moving_mean(&run, 0), run);
+        // An even window is the next odd one.
+        assert_eq!(moving_mean(&run, 2), smooth);
+        assert!(moving_mean(&[], 5).is_empty());
     }
 
     #[test]

@@ -1,7 +1,10 @@
 //! `wsc curves --run DIR --run DIR ...`: the learning curves of several runs of one task in one
 //! figure. Runs of the same method are seeds of one configuration and become one line, the mean
-//! across them, with its 95% confidence band (`wsc_plots::across_seeds`); a method with one run is
-//! drawn as it is. The before-acting distance that `wsc eval` measured is the dashed reference.
+//! across them, with a band (`wsc_plots::across_seeds`: by default from the lowest seed to the
+//! highest, `--band ci95` for the mean's 95% confidence interval); a method with one run is drawn as
+//! it is. Each run's curve is first smoothed by a centred moving mean over `--smooth` points (each
+//! point pools 10 evaluation episodes). The before-acting distance that `wsc eval` measured is the
+//! dashed reference.
 //!
 //! Writes the figure and, beside it, a JSON summary of each method's curve at the last env step all
 //! its runs reached. Where the runs were evaluated, a second figure beside it (`NAME-latent-vs-true.png`)
@@ -17,7 +20,7 @@ use serde::Serialize;
 use wsc_config::method::Method;
 use wsc_config::RunConfig;
 use wsc_envs::Task;
-use wsc_plots::{across_seeds, LineFigure, Reference, Series};
+use wsc_plots::{across_seeds, moving_mean, LineFigure, Reference, SeedBand, Series};
 
 use super::eval::RunInfo;
 use super::latent_vs_true::LatentVsTrue;
@@ -30,6 +33,29 @@ pub struct Args {
     /// The figure (PNG); the summary goes beside it with the extension `.json`.
     #[arg(long, value_name = "FILE.png", default_value = "curves.png")]
     out: PathBuf,
+    /// The band around a method's mean over its seeds: the seeds' spread (`range`, lowest to highest),
+    /// or the mean's 95% confidence interval (`ci95`, Student's t: wide with few seeds, the paper's
+    /// convention with five).
+    #[arg(long, value_enum, default_value_t = Band::Range)]
+    band: Band,
+    /// Points of each run's centred moving mean (1: the pooled points as they are).
+    #[arg(long, value_name = "POINTS", default_value_t = 5)]
+    smooth: usize,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum Band {
+    Range,
+    Ci95,
+}
+
+impl From<Band> for SeedBand {
+    fn from(band: Band) -> Self {
+        match band {
+            Band::Range => SeedBand::Range,
+            Band::Ci95 => SeedBand::Ci95,
+        }
+    }
 }
 
 /// A run's evaluation curve from the learner's `metrics.jsonl`: consecutive lines are pooled until
@@ -198,8 +224,9 @@ struct MethodSummary {
     /// The last env step every run reached, and the mean final-step distance there.
     env_steps: Option<f64>,
     final_distance_mean: Option<f64>,
-    /// Half-width of the 95% confidence interval of that mean (absent with one run).
-    final_distance_ci95: Option<f64>,
+    /// The figure's band there (absent with one run): the seeds' lowest and highest, or the mean's
+    /// 95% confidence interval, as `band` says.
+    final_distance_band: Option<[f64; 2]>,
     /// Pearson of the goal-space with the true distance over `wsc eval`'s steps, the mean over the
     /// runs that were evaluated.
     latent_vs_true_pearson: Option<f64>,
@@ -209,6 +236,10 @@ struct MethodSummary {
 struct Summary {
     task: String,
     before_acting: Option<f64>,
+    /// `range` or `ci95` (`--band`).
+    band: &'static str,
+    /// Points of each run's moving mean (`--smooth`).
+    smooth: usize,
     methods: Vec<MethodSummary>,
 }
 
@@ -246,28 +277,40 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let before_acting =
         (!references.is_empty()).then(|| references.iter().sum::<f64>() / references.len() as f64);
 
-    let mut figure = LineFigure::new(
-        format!("{}: evaluation goal distance", task.name),
-        "environment steps",
-        distance_label(task),
-    );
+    let band = SeedBand::from(args.band);
+    let title = match args.smooth {
+        0 | 1 => format!("{}: evaluation goal distance", task.name),
+        k => format!(
+            "{}: evaluation goal distance (moving mean of {} points)",
+            task.name,
+            k | 1
+        ),
+    };
+    let mut figure = LineFigure::new(title, "environment steps", distance_label(task));
     let mut summary = Summary {
         task: task_name,
         before_acting,
+        band: match args.band {
+            Band::Range => "range",
+            Band::Ci95 => "ci95",
+        },
+        smooth: args.smooth,
         methods: Vec::new(),
     };
     for (label, runs) in &by_method {
-        let curves: Vec<Vec<(f64, f64)>> =
-            runs.iter().map(|r| r.curve.final_step.clone()).collect();
+        let curves: Vec<Vec<(f64, f64)>> = runs
+            .iter()
+            .map(|r| moving_mean(&r.curve.final_step, args.smooth))
+            .collect();
         let name = match runs.len() {
             1 => label.to_string(),
-            n => format!("{label} ({n} seeds, 95% CI)"),
+            n => format!("{label} ({n} seeds, {})", band.describe()),
         };
-        let series = across_seeds(name, &curves);
+        let series = across_seeds(name, &curves, band);
         let last = series.as_ref().and_then(|s| {
             let i = s.points.len().checked_sub(1)?;
-            let half = s.band.as_ref().map(|b| (b[i].hi - b[i].lo) / 2.0);
-            Some((s.points[i], half))
+            let shade = s.band.as_ref().map(|b| [b[i].lo, b[i].hi]);
+            Some((s.points[i], shade))
         });
         if series.is_none() && runs.len() > 1 {
             tracing::warn!(
@@ -280,7 +323,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             runs: runs.iter().map(|r| r.dir.clone()).collect(),
             env_steps: last.map(|((x, _), _)| x),
             final_distance_mean: last.map(|((_, y), _)| y),
-            final_distance_ci95: last.and_then(|(_, half)| half),
+            final_distance_band: last.and_then(|(_, shade)| shade),
             latent_vs_true_pearson: mean_pearson(&evaluated(runs)),
         });
         figure.series.extend(series);
@@ -308,10 +351,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     for m in &summary.methods {
         let at = match (m.final_distance_mean, m.env_steps) {
             (Some(mean), Some(steps)) => {
-                let ci = m
-                    .final_distance_ci95
-                    .map_or(String::new(), |h| format!(" +- {h:.4} (95% CI)"));
-                format!("final goal distance {mean:.4}{ci} at {steps:.0} env steps")
+                let shade = m.final_distance_band.map_or(String::new(), |[lo, hi]| {
+                    format!(" ({}: {lo:.4} to {hi:.4})", band.describe())
+                });
+                format!("final goal distance {mean:.4}{shade} at {steps:.0} env steps")
             }
             _ => "no evaluation point shared by its runs".to_string(),
         };
