@@ -7,10 +7,11 @@
 # started again with the same run name, and deploy/compose resumes its processes from their
 # checkpoints. Run it, commit what it wrote, repeat.
 #
-# Usage: [BUDGET=50000] [RUNS=N] results/push1-comparison.sh [METHOD ...]
+# Usage: [BUDGET=50000] [RUNS=N] [SEEDS="0 1 2"] results/push1-comparison.sh [METHOD ...]
 #   METHOD: wsc her rig skewfit (default: all four, seed by seed so a partial grid has every method);
 #           skewfit-pred and skewfit-dr when named
 #   RUNS:   stop after this many finished runs (default: the whole grid)
+#   SEEDS:  the seeds to run, in order (default: 0 1 2, the issue's three)
 # Writes runs/push1-cmp-METHOD-sSEED/ and results/push1-comparison/METHOD-sSEED.json (the run's
 # eval.json with the CPU, the commit it first started on and every start in `starts`; each start is
 # appended to runs/push1-cmp-METHOD-sSEED.starts as it happens) and the run's curve inputs in
@@ -22,6 +23,7 @@ repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$repo"
 budget=${BUDGET:-50000}
 limit=${RUNS:-0}
+read -r -a seeds <<<"${SEEDS:-0 1 2}"
 methods=("$@")
 [ ${#methods[@]} -gt 0 ] || methods=(wsc her rig skewfit)
 out="$repo/results/push1-comparison"
@@ -32,7 +34,7 @@ family=$(lscpu | awk -F: '/CPU family/ { gsub(/ /, "", $2); print $2; exit }')
 model=$(lscpu | awk -F: '/^Model:/ { gsub(/ /, "", $2); print $2; exit }')
 
 finished=0
-for seed in 0 1 2; do
+for seed in "${seeds[@]}"; do
   for method in "${methods[@]}"; do
     name="push1-cmp-$method-s$seed"
     summary="$out/$method-s$seed.json"
