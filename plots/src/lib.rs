@@ -30,6 +30,7 @@ mod error;
 mod extent;
 mod font;
 mod image_grid;
+mod legend_corner;
 mod line_figure;
 mod palette;
 mod png_file;

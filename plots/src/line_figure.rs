@@ -126,7 +126,8 @@ impl Reference {
     }
 }
 
-/// Which corner of the frame the legend sits in; pick the one the data leaves empty.
+/// Which corner of the frame the legend sits in; pick the one the data leaves empty, or let
+/// `Emptiest` find it when the data's shape is not known in advance.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum LegendCorner {
     #[default]
@@ -134,6 +135,8 @@ pub enum LegendCorner {
     UpperLeft,
     LowerRight,
     LowerLeft,
+    /// The corner whose data the legend would cover least ([`crate::legend_corner`]).
+    Emptiest,
 }
 
 /// Draws `figure` and writes it as a PNG at `path` (through `path.partial`).
@@ -148,6 +151,14 @@ pub fn render_line_figure(figure: &LineFigure) -> Result<RgbImage, PlotError> {
     paint(width.into(), height.into(), |root, clip| {
         draw(root, clip, figure, &extent)
     })
+}
+
+/// `Emptiest` made a corner.
+fn resolve(corner: LegendCorner, figure: &LineFigure, extent: &Extent) -> LegendCorner {
+    match corner {
+        LegendCorner::Emptiest => crate::legend_corner::emptiest(figure, extent),
+        fixed => fixed,
+    }
 }
 
 fn draw(
@@ -203,11 +214,11 @@ fn draw(
     if !figure.series.is_empty() || !figure.references.is_empty() {
         chart
             .configure_series_labels()
-            .position(match figure.legend {
+            .position(match resolve(figure.legend, figure, extent) {
                 LegendCorner::UpperRight => SeriesLabelPosition::UpperRight,
                 LegendCorner::UpperLeft => SeriesLabelPosition::UpperLeft,
                 LegendCorner::LowerRight => SeriesLabelPosition::LowerRight,
-                LegendCorner::LowerLeft => SeriesLabelPosition::LowerLeft,
+                LegendCorner::LowerLeft | LegendCorner::Emptiest => SeriesLabelPosition::LowerLeft,
             })
             .margin(10)
             .legend_area_size(34)

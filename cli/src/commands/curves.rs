@@ -287,6 +287,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         ),
     };
     let mut figure = LineFigure::new(title, "environment steps", distance_label(task));
+    figure.legend = wsc_plots::LegendCorner::Emptiest;
     let mut summary = Summary {
         task: task_name,
         before_acting,
