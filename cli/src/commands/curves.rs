@@ -221,7 +221,8 @@ fn mean_pearson(measured: &[&LatentVsTrue]) -> Option<f64> {
 struct MethodSummary {
     method: Method,
     runs: Vec<PathBuf>,
-    /// The last env step every run reached, and the mean final-step distance there.
+    /// The last env step every run reached, and the mean there of the runs' final-step distance as
+    /// drawn (smoothed by `smooth`).
     env_steps: Option<f64>,
     final_distance_mean: Option<f64>,
     /// The figure's band there (absent with one run): the seeds' lowest and highest, or the mean's
