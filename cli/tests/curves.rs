@@ -96,6 +96,16 @@ fn curves(runs: &[&Path], out: &Path, extra: &[&str]) -> (String, serde_json::Va
     (stdout, summary)
 }
 
+/// The summary's line for `method`.
+fn method_in(summary: &serde_json::Value, method: &str) -> serde_json::Value {
+    let methods = summary["methods"].as_array().unwrap();
+    methods
+        .iter()
+        .find(|x| x["method"] == method)
+        .unwrap()
+        .clone()
+}
+
 #[test]
 fn seeds_of_a_method_become_a_mean_with_the_band_asked_for() {
     let dir = tempfile::tempdir().unwrap();
@@ -121,8 +131,7 @@ fn seeds_of_a_method_become_a_mean_with_the_band_asked_for() {
     assert_eq!(summary["band"], "range");
     assert_eq!(summary["smooth"], 5);
     assert!((summary["before_acting"].as_f64().unwrap() - 0.21).abs() < 1e-12);
-    let methods = summary["methods"].as_array().unwrap();
-    let of = |m: &str| methods.iter().find(|x| x["method"] == m).unwrap().clone();
+    let of = |m: &str| method_in(&summary, m);
     let wsc = of("wsc");
     assert_eq!(wsc["runs"].as_array().unwrap().len(), 2);
     assert_eq!(wsc["env_steps"].as_f64(), Some(8000.0));
@@ -153,13 +162,7 @@ fn seeds_of_a_method_become_a_mean_with_the_band_asked_for() {
     // 12.706 * 0.01.
     let (_, summary) = curves(&runs, &out, &["--band", "ci95", "--smooth", "1"]);
     assert_eq!(summary["band"], "ci95");
-    let wsc = summary["methods"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|x| x["method"] == "wsc")
-        .unwrap()
-        .clone();
+    let wsc = method_in(&summary, "wsc");
     let mean = wsc["final_distance_mean"].as_f64().unwrap();
     let band = wsc["final_distance_band"].as_array().unwrap();
     assert!((mean - 0.13).abs() < 1e-9, "{mean}");

@@ -47,7 +47,7 @@ pub use line_figure::{
 pub use palette::series_colour;
 pub use png_file::partial_path;
 pub use raster::{RgbImage, RgbView};
-pub use seeds::{across_seeds, moving_mean, SeedBand};
+pub use seeds::{across_seeds, moving_mean, moving_mean_points, SeedBand};
 pub use trajectory_figure::{
     render_trajectory_figure, write_trajectory_figure, Trajectory, TrajectoryFigure,
 };

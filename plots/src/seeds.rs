@@ -94,11 +94,16 @@ pub fn across_seeds(
     Some(Series::new(name, points).with_band(shade))
 }
 
+/// The points a [`moving_mean`] of `window` averages (an even window widened by one, at least 1).
+pub fn moving_mean_points(window: usize) -> usize {
+    window | 1
+}
+
 /// `run` smoothed by a centred moving mean over `window` points (an even window is widened by one);
 /// near the ends the mean is over the points there are, so no x is lost. A window of 0 or 1 leaves
 /// the run as it is.
 pub fn moving_mean(run: &[(f64, f64)], window: usize) -> Vec<(f64, f64)> {
-    let half = window / 2;
+    let half = moving_mean_points(window) / 2;
     (0..run.len())
         .map(|i| {
             let near = &run[i.saturating_sub(half)..(i + half + 1).min(run.len())];

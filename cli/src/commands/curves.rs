@@ -20,7 +20,9 @@ use serde::Serialize;
 use wsc_config::method::Method;
 use wsc_config::RunConfig;
 use wsc_envs::Task;
-use wsc_plots::{across_seeds, moving_mean, LineFigure, Reference, SeedBand, Series};
+use wsc_plots::{
+    across_seeds, moving_mean, moving_mean_points, LineFigure, Reference, SeedBand, Series,
+};
 
 use super::eval::RunInfo;
 use super::latent_vs_true::LatentVsTrue;
@@ -43,7 +45,8 @@ pub struct Args {
     smooth: usize,
 }
 
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
 enum Band {
     Range,
     Ci95,
@@ -238,7 +241,7 @@ struct Summary {
     task: String,
     before_acting: Option<f64>,
     /// `range` or `ci95` (`--band`).
-    band: &'static str,
+    band: Band,
     /// Points of each run's moving mean (`--smooth`).
     smooth: usize,
     methods: Vec<MethodSummary>,
@@ -279,12 +282,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         (!references.is_empty()).then(|| references.iter().sum::<f64>() / references.len() as f64);
 
     let band = SeedBand::from(args.band);
-    let title = match args.smooth {
-        0 | 1 => format!("{}: evaluation goal distance", task.name),
+    let title = match moving_mean_points(args.smooth) {
+        1 => format!("{}: evaluation goal distance", task.name),
         k => format!(
-            "{}: evaluation goal distance (moving mean of {} points)",
-            task.name,
-            k | 1
+            "{}: evaluation goal distance (moving mean of {k} points)",
+            task.name
         ),
     };
     let mut figure = LineFigure::new(title, "environment steps", distance_label(task));
@@ -292,10 +294,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut summary = Summary {
         task: task_name,
         before_acting,
-        band: match args.band {
-            Band::Range => "range",
-            Band::Ci95 => "ci95",
-        },
+        band: args.band,
         smooth: args.smooth,
         methods: Vec::new(),
     };
