@@ -7,15 +7,21 @@
 # started again with the same run name, and deploy/compose resumes its processes from their
 # checkpoints. Run it, commit what it wrote, repeat.
 #
-# Usage: [BUDGET=50000] [RUNS=N] [SEEDS="0 1 2"] results/push1-comparison.sh [METHOD ...]
+# Usage: [BUDGET=50000] [RUNS=N] [SEEDS="0 1 2"] [ENCODER_ITERS=5000] results/push1-comparison.sh [METHOD ...]
 #   METHOD: wsc her rig skewfit (default: all four, seed by seed so a partial grid has every method);
 #           skewfit-pred and skewfit-dr when named
 #   RUNS:   stop after this many finished runs (default: the whole grid)
 #   SEEDS:  the seeds to run, in order (default: 0 1 2, the issue's three)
-# Writes runs/push1-cmp-METHOD-sSEED/ and results/push1-comparison/METHOD-sSEED.json (the run's
+#   ENCODER_ITERS: rank-pairing iterations of the phase-1 encoder of the methods that use it (wsc,
+#           skewfit-dr), whose runs are then named METHOD-dITERS. The issue asks for an encoder that
+#           meets the paper's Pearson on I; compose's default 1,000 iterations leave the hand short
+#           (results/push1-comparison.md), so the grid trains 5,000 (about 10 min on a Zen 5 EPYC in
+#           bf16). The other methods take compose's default phase 1: they use only its images and VAE.
+# Writes runs/push1-cmp-NAME-sSEED/ and results/push1-comparison/NAME-sSEED.json (NAME the method, with
+# -dITERS for the encoder's users; the run's
 # eval.json with the CPU, the commit it first started on and every start in `starts`; each start is
-# appended to runs/push1-cmp-METHOD-sSEED.starts as it happens) and the run's curve inputs in
-# results/push1-comparison/runs/METHOD-sSEED/ (run.json, run.toml, learner/metrics.jsonl, eval.json), then,
+# appended to runs/push1-cmp-NAME-sSEED.starts as it happens) and the run's curve inputs in
+# results/push1-comparison/runs/NAME-sSEED/ (run.json, run.toml, learner/metrics.jsonl, eval.json), then,
 # once any runs are finished, curves.png, curves.json and curves-latent-vs-true.png over them (`wsc
 # curves`: seeds as a band).
 set -euo pipefail
@@ -24,6 +30,8 @@ cd "$repo"
 budget=${BUDGET:-50000}
 limit=${RUNS:-0}
 read -r -a seeds <<<"${SEEDS:-0 1 2}"
+encoder_iters=${ENCODER_ITERS:-5000}
+[[ "$encoder_iters" =~ ^[1-9][0-9]*$ ]] || { printf 'push1-comparison: ENCODER_ITERS must be a positive number, not %s\n' "$encoder_iters" >&2; exit 1; }
 methods=("$@")
 [ ${#methods[@]} -gt 0 ] || methods=(wsc her rig skewfit)
 out="$repo/results/push1-comparison"
@@ -36,8 +44,14 @@ model=$(lscpu | awk -F: '/^Model:/ { gsub(/ /, "", $2); print $2; exit }')
 finished=0
 for seed in "${seeds[@]}"; do
   for method in "${methods[@]}"; do
-    name="push1-cmp-$method-s$seed"
-    summary="$out/$method-s$seed.json"
+    label=$method
+    phase1=()
+    if [[ "$method" =~ ^(wsc|skewfit-dr)$ ]]; then
+      label="$method-d$encoder_iters"
+      phase1=(--disentangle-iters "$encoder_iters")
+    fi
+    name="push1-cmp-$label-s$seed"
+    summary="$out/$label-s$seed.json"
     if [ -s "$summary" ]; then
       say "$name: done ($summary)"
       continue
@@ -60,28 +74,32 @@ for seed in "${seeds[@]}"; do
     starts="$repo/runs/$name.starts"
     [ -d "$run" ] || : >"$starts"
     printf '%s %s\n' "$(git rev-parse --short HEAD)" "$(date -u +%FT%TZ)" >>"$starts"
-    deploy/compose up --run "$name" --env push1 --method "$method" --budget "$budget" --config "$config"
+    deploy/compose up --run "$name" --env push1 --method "$method" --budget "$budget" --config "$config" "${phase1[@]}"
     if [ ! -s "$run/eval.json" ]; then
       say "$name: stopped before its evaluation (no $run/eval.json); the same command resumes it"
       exit 1
     fi
-    python3 - "$run/eval.json" "$summary" "$method" "$seed" "$budget" "$cpu" "$family" "$model" "$starts" <<'PY'
+    python3 - "$run/eval.json" "$summary" "$method" "$seed" "$budget" "$cpu" "$family" "$model" "$starts" \
+      "${phase1[1]:-1000}" <<'PY'
 import json, sys
-src, dst, method, seed, budget, cpu, family, model, starts_file = sys.argv[1:]
+src, dst, method, seed, budget, cpu, family, model, starts_file, encoder_iters = sys.argv[1:]
 report = json.load(open(src))
 starts = [dict(zip(("commit", "started"), line.split())) for line in open(starts_file) if line.strip()]
 json.dump({"method": method, "seed": int(seed), "budget_env_steps": int(budget),
+           "phase1_encoder_iters": int(encoder_iters),
            "cpu": f"{cpu} (family {family} model {model})", "commit": starts[0]["commit"],
            "started": starts[0]["started"], "starts": starts, "eval": report}, open(dst, "w"), indent=1)
 PY
     # What `wsc curves` reads from a run, kept beside the summary: the run folder stays on the machine
     # that ran it, and a figure over every seed must not depend on all of them being on one machine.
-    kept="$out/runs/$method-s$seed"
+    kept="$out/runs/$label-s$seed"
     mkdir -p "$kept/learner"
     cp "$run/learner/metrics.jsonl" "$kept/learner/"
     cp "$run/eval.json" "$kept/"
     cp "$run/run.toml" "$kept/"
     cp "$run/run.json" "$kept/"  # its learner and config paths are relative to the run folder
+    # The interpretability sweep's figure (goal latents swept, where the final puck went).
+    [ -s "$run/interpret.png" ] && cp "$run/interpret.png" "$out/$label-s$seed-interpret.png"
     say "$name: finished; $summary"
     finished=$((finished + 1))
     if [ "$limit" -gt 0 ] && [ "$finished" -ge "$limit" ]; then
