@@ -7,18 +7,21 @@
 # started again with the same run name, and deploy/compose resumes its processes from their
 # checkpoints. Run it, commit what it wrote, repeat.
 #
-# Usage: [BUDGET=50000] [RUNS=N] [SEEDS="0 1 2"] [ENCODER_ITERS=5000] results/push1-comparison.sh [METHOD ...]
+# Usage: [BUDGET=50000] [RUNS=N] [SEEDS="0 1 2"] [ENCODER_PAIRS=65536] [ENCODER_ITERS=8000]
+#        results/push1-comparison.sh [METHOD ...]
 #   METHOD: wsc her rig skewfit (default: all four, seed by seed so a partial grid has every method);
 #           skewfit-pred and skewfit-dr when named
 #   RUNS:   stop after this many finished runs (default: the whole grid)
 #   SEEDS:  the seeds to run, in order (default: 0 1 2, the issue's three)
-#   ENCODER_ITERS: rank-pairing iterations of the phase-1 encoder of the methods that use it (wsc,
-#           skewfit-dr), whose runs are then named METHOD-dITERS. The issue asks for an encoder that
-#           meets the paper's Pearson on I; compose's default 1,000 iterations leave the hand short
-#           (results/push1-comparison.md), so the grid trains 5,000 (about 10 min on a Zen 5 EPYC in
-#           bf16). The other methods take compose's default phase 1: they use only its images and VAE.
+#   ENCODER_PAIRS, ENCODER_ITERS: the labelled pairs and rank-pairing iterations of the phase-1
+#           encoder of the methods that use it (wsc, skewfit-dr), whose runs are then named
+#           METHOD-pPAIRS-dITERS. The issue asks for an encoder at the paper's Pearson on I; compose's
+#           default (4,096 pairs, 1,000 iterations) leaves the hand short, and 5,000 iterations on those
+#           pairs still left hand_x at 0.92 (results/push1-comparison.md), so the grid takes the recipe
+#           that met all four targets on two seeds (results/representation.md, Push n=1 item 5). The
+#           other methods take compose's default phase 1: they use only its images and VAE.
 # Writes runs/push1-cmp-NAME-sSEED/ and results/push1-comparison/NAME-sSEED.json (NAME the method, with
-# -dITERS for the encoder's users; the run's
+# -pPAIRS-dITERS for the encoder's users; the run's
 # eval.json with the CPU, the commit it first started on and every start in `starts`; each start is
 # appended to runs/push1-cmp-NAME-sSEED.starts as it happens) and the run's curve inputs in
 # results/push1-comparison/runs/NAME-sSEED/ (run.json, run.toml, learner/metrics.jsonl, eval.json), then,
@@ -30,8 +33,11 @@ cd "$repo"
 budget=${BUDGET:-50000}
 limit=${RUNS:-0}
 read -r -a seeds <<<"${SEEDS:-0 1 2}"
-encoder_iters=${ENCODER_ITERS:-5000}
-[[ "$encoder_iters" =~ ^[1-9][0-9]*$ ]] || { printf 'push1-comparison: ENCODER_ITERS must be a positive number, not %s\n' "$encoder_iters" >&2; exit 1; }
+encoder_pairs=${ENCODER_PAIRS:-65536}
+encoder_iters=${ENCODER_ITERS:-8000}
+for n in "$encoder_pairs" "$encoder_iters"; do
+  [[ "$n" =~ ^[1-9][0-9]*$ ]] || { printf 'push1-comparison: ENCODER_PAIRS and ENCODER_ITERS must be positive numbers, not %s\n' "$n" >&2; exit 1; }
+done
 methods=("$@")
 [ ${#methods[@]} -gt 0 ] || methods=(wsc her rig skewfit)
 out="$repo/results/push1-comparison"
@@ -47,8 +53,8 @@ for seed in "${seeds[@]}"; do
     label=$method
     phase1=()
     if [[ "$method" =~ ^(wsc|skewfit-dr)$ ]]; then
-      label="$method-d$encoder_iters"
-      phase1=(--disentangle-iters "$encoder_iters")
+      label="$method-p$encoder_pairs-d$encoder_iters"
+      phase1=(--label-pairs "$encoder_pairs" --disentangle-iters "$encoder_iters")
     fi
     name="push1-cmp-$label-s$seed"
     summary="$out/$label-s$seed.json"
@@ -80,13 +86,13 @@ for seed in "${seeds[@]}"; do
       exit 1
     fi
     python3 - "$run/eval.json" "$summary" "$method" "$seed" "$budget" "$cpu" "$family" "$model" "$starts" \
-      "${phase1[1]:-1000}" <<'PY'
+      "${phase1[1]:-4096}" "${phase1[3]:-1000}" <<'PY'
 import json, sys
-src, dst, method, seed, budget, cpu, family, model, starts_file, encoder_iters = sys.argv[1:]
+src, dst, method, seed, budget, cpu, family, model, starts_file, pairs, iters = sys.argv[1:]
 report = json.load(open(src))
 starts = [dict(zip(("commit", "started"), line.split())) for line in open(starts_file) if line.strip()]
 json.dump({"method": method, "seed": int(seed), "budget_env_steps": int(budget),
-           "phase1_encoder_iters": int(encoder_iters),
+           "phase1_label_pairs": int(pairs), "phase1_encoder_iters": int(iters),
            "cpu": f"{cpu} (family {family} model {model})", "commit": starts[0]["commit"],
            "started": starts[0]["started"], "starts": starts, "eval": report}, open(dst, "w"), indent=1)
 PY
