@@ -54,6 +54,8 @@ fn compose_up(runs: &Path, config: &Path, method: &str) -> String {
         .args(["up", "--run", &run, "--method", method, "--budget", "300"])
         .args(["--actors", "1", "--goals", "2", "--port", &port])
         .args([
+            "--label-pairs",
+            "256",
             "--disentangle-iters",
             "2",
             "--vae-epochs",
@@ -67,7 +69,9 @@ fn compose_up(runs: &Path, config: &Path, method: &str) -> String {
         .env("WSC_RUNS", runs)
         .output()
         .expect("running deploy/compose");
-    let log = String::from_utf8_lossy(&output.stderr).into_owned();
+    // Compose's own lines go to stderr, its commands' summaries (such as the dataset's) to stdout.
+    let log = String::from_utf8_lossy(&output.stderr).into_owned()
+        + &String::from_utf8_lossy(&output.stdout);
     assert!(
         output.status.success(),
         "compose up --method {method}:\n{log}"
@@ -83,6 +87,10 @@ fn every_method_runs_from_compose_up_with_the_vae_trained_online() {
     let runs = dir.path().join("runs");
     for method in ["wsc", "her", "rig", "skewfit", "skewfit-pred", "skewfit-dr"] {
         let log = compose_up(&runs, &config, method);
+        if method == "wsc" {
+            // The first run makes the shared phase 1, with the labelled pairs asked for.
+            assert!(log.contains("256 pairs each"), "{log}");
+        }
         let run = runs.join(format!("ci-{method}"));
         let report: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(run.join("eval.json")).unwrap())
