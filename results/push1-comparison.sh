@@ -50,11 +50,11 @@ model=$(lscpu | awk -F: '/^Model:/ { gsub(/ /, "", $2); print $2; exit }')
 finished=0
 for seed in "${seeds[@]}"; do
   for method in "${methods[@]}"; do
-    label=$method
-    phase1=()
+    # 4,096 pairs and 1,000 iterations are compose's defaults: the other methods get the phase 1 that a
+    # plain `deploy/compose up` makes.
+    label=$method pairs=4096 iters=1000
     if [[ "$method" =~ ^(wsc|skewfit-dr)$ ]]; then
-      label="$method-p$encoder_pairs-d$encoder_iters"
-      phase1=(--label-pairs "$encoder_pairs" --disentangle-iters "$encoder_iters")
+      pairs=$encoder_pairs iters=$encoder_iters label="$method-p$pairs-d$iters"
     fi
     name="push1-cmp-$label-s$seed"
     summary="$out/$label-s$seed.json"
@@ -80,13 +80,14 @@ for seed in "${seeds[@]}"; do
     starts="$repo/runs/$name.starts"
     [ -d "$run" ] || : >"$starts"
     printf '%s %s\n' "$(git rev-parse --short HEAD)" "$(date -u +%FT%TZ)" >>"$starts"
-    deploy/compose up --run "$name" --env push1 --method "$method" --budget "$budget" --config "$config" "${phase1[@]}"
+    deploy/compose up --run "$name" --env push1 --method "$method" --budget "$budget" --config "$config" \
+      --label-pairs "$pairs" --disentangle-iters "$iters"
     if [ ! -s "$run/eval.json" ]; then
       say "$name: stopped before its evaluation (no $run/eval.json); the same command resumes it"
       exit 1
     fi
     python3 - "$run/eval.json" "$summary" "$method" "$seed" "$budget" "$cpu" "$family" "$model" "$starts" \
-      "${phase1[1]:-4096}" "${phase1[3]:-1000}" <<'PY'
+      "$pairs" "$iters" <<'PY'
 import json, sys
 src, dst, method, seed, budget, cpu, family, model, starts_file, pairs, iters = sys.argv[1:]
 report = json.load(open(src))
