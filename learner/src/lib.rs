@@ -6,6 +6,7 @@
 //! * [`prefetch`]: a thread that keeps batches coming from the replay server while updates run.
 //! * [`batch`]: wire batches to tensors.
 //! * [`checkpoint`]: networks, optimisers, temperature and counters on disk, and resume.
+//! * [`threads`]: how many intra-op threads the updates get, chosen by timing them.
 //! * [`progress`]: `metrics.jsonl`, aggregating the actors' evaluation episodes.
 
 pub mod batch;
@@ -14,3 +15,4 @@ pub mod config;
 pub mod prefetch;
 pub mod progress;
 pub mod service;
+pub mod threads;

@@ -37,14 +37,6 @@ pub fn serve(options: &LearnerOptions, shutdown: &Shutdown) -> anyhow::Result<()
     config.validate()?;
     let task = Task::by_name(&options.task)?;
     let topics = Topics::new(&options.run)?;
-    if config.torch_threads > 0 {
-        tch::set_num_threads(config.torch_threads);
-    }
-    tracing::info!(
-        threads = tch::get_num_threads(),
-        openmp_wait = %wsc_models::openmp::wait_policy(),
-        "torch threads"
-    );
     let (vae_info, _, _) = wsc_models::vae::load(&options.vae)
         .with_context(|| format!("reading the observation VAE in {}", options.vae.display()))?;
     let method = options.method;
@@ -59,6 +51,7 @@ pub fn serve(options: &LearnerOptions, shutdown: &Shutdown) -> anyhow::Result<()
         .with_context(|| format!("creating {}", options.out.display()))?;
 
     let device = wsc_models::device::resolve(config.device, "device in [learner]")?;
+    set_torch_threads(config, device, input_dim, action_dim, &options.sac)?;
     let mut sac = Sac::on(
         device,
         input_dim,
@@ -99,6 +92,39 @@ pub fn serve(options: &LearnerOptions, shutdown: &Shutdown) -> anyhow::Result<()
     let result = serve_on(&session, options, &topics, &mut sac, &mut state, shutdown);
     wsc_node::network::close(session);
     result
+}
+
+/// Sets the updates' intra-op threads: `[learner] torch_threads` when it names a count, else the
+/// count [`crate::threads::choose`] times as best (on a GPU, libtorch's default).
+fn set_torch_threads(
+    config: &LearnerConfig,
+    device: tch::Device,
+    input_dim: i64,
+    action_dim: i64,
+    sac: &wsc_config::sac::SacConfig,
+) -> anyhow::Result<()> {
+    let openmp_wait = wsc_models::openmp::wait_policy();
+    if config.torch_threads > 0 {
+        tch::set_num_threads(config.torch_threads);
+        tracing::info!(threads = config.torch_threads, %openmp_wait, "torch threads as configured");
+    } else if device.is_cuda() {
+        tracing::info!(threads = tch::get_num_threads(), %openmp_wait, "torch threads");
+    } else {
+        let all = tch::get_num_threads();
+        tracing::info!("timing the update on 1 and {all} threads to choose the team");
+        let choice = crate::threads::choose(input_dim, action_dim, sac, config.batch_size, all)
+            .context("timing the update to choose torch threads")?;
+        tracing::info!(
+            threads = choice.threads,
+            one_thread_ms = format!("{:.2}", choice.one_ms),
+            all_threads_ms = format!("{:.2}", choice.all_ms),
+            speedup = format!("{:.2}", choice.speedup()),
+            min_speedup = crate::threads::MIN_SPEEDUP,
+            %openmp_wait,
+            "torch threads chosen by timing (torch_threads = 0; set it in [learner] to fix a count)"
+        );
+    }
+    Ok(())
 }
 
 /// The latest encoded weights, shared with the queryable that answers late joiners.

@@ -57,6 +57,10 @@ pub struct Args {
     /// Where each configuration's state and logs go (`<out>/actors-N/`); replaced on each run.
     #[arg(long, value_name = "DIR", default_value = "runs/bench-e2e")]
     out: PathBuf,
+    /// Torch threads of the PyTorch loop, comma-separated, one run each; "vs PyTorch loop" is against
+    /// the fastest [default: every core, what its users run].
+    #[arg(long, value_delimiter = ',', value_name = "N")]
+    peer_threads: Vec<usize>,
     /// The baseline: the same loop as one PyTorch process (`bench/e2e_loop.py`), timed with the same
     /// warm-up, settling time and window after wsc's rows.
     #[command(flatten)]
@@ -73,8 +77,8 @@ struct Peer {
 }
 
 /// Runs `bench/e2e_loop.py` with this run's task, batch, update-to-data ratio, warm-up and relabelling,
-/// torch on every core (what its users run).
-fn run_peer(args: &Args, run: &RunConfig) -> anyhow::Result<Peer> {
+/// torch on `threads` threads.
+fn run_peer(args: &Args, run: &RunConfig, threads: usize) -> anyhow::Result<Peer> {
     let task = Task::by_name(&args.task)?;
     let scratch = tempfile_dir()?;
     let mut script_args = super::env::scene_baseline_args(&scratch, task)?;
@@ -115,10 +119,12 @@ fn run_peer(args: &Args, run: &RunConfig) -> anyhow::Result<Peer> {
         args.settle_s.to_string(),
         "--seconds".into(),
         args.seconds.to_string(),
+        "--threads".into(),
+        threads.to_string(),
     ]);
     eprintln!(
-        "the single-process PyTorch loop (bench/e2e_loop.py): warming up, then {:.0} s settling and \
-         {:.0} s measuring",
+        "the single-process PyTorch loop (bench/e2e_loop.py, {threads} torch threads): warming up, \
+         then {:.0} s settling and {:.0} s measuring",
         args.settle_s, args.seconds
     );
     let report = embedded_baseline(
@@ -299,6 +305,8 @@ const STANDALONE_UPDATES: usize = 100;
 struct Standalone {
     cpu_ms: f64,
     wall_ms: f64,
+    /// The intra-op threads it ran on: the learner's (torch keeps the last count set process-wide).
+    threads: i32,
 }
 
 /// Times [`STANDALONE_UPDATES`] updates of a fresh learner on `reply` (an encoded batch) on a thread of
@@ -332,6 +340,7 @@ fn standalone_update(
             Ok(Standalone {
                 cpu_ms: per(cpu),
                 wall_ms: per(wall0.elapsed()),
+                threads: tch::get_num_threads(),
             })
         })
         .context("starting the standalone update thread")?;
@@ -577,11 +586,21 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     for &n in &args.actors {
         rows.push((n, measure_one(&args, &run_config, n, bin)?));
     }
-    let peer = if args.baseline.skip {
-        None
-    } else {
-        Some(run_peer(&args, &run_config)?)
-    };
+    let mut peers = Vec::new();
+    if !args.baseline.skip {
+        let every_core = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = if args.peer_threads.is_empty() {
+            vec![every_core]
+        } else {
+            args.peer_threads.clone()
+        };
+        for t in threads {
+            peers.push(run_peer(&args, &run_config, t)?);
+        }
+    }
+    let peer = peers
+        .iter()
+        .max_by(|a, b| a.env_steps_per_s.total_cmp(&b.env_steps_per_s));
     println!(
         "end to end: router + replay + learner + N actor processes ({}), {} config {}, {:.0} s window \
          after warm-up and {:.0} s settling, OpenMP wait policy {}",
@@ -605,7 +624,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "loop/alone"
     );
     for (n, m) in &rows {
-        let versus = peer.as_ref().map_or("-".to_string(), |p| {
+        let versus = peer.map_or("-".to_string(), |p| {
             format!("{:.2}x", m.env_steps_per_s / p.env_steps_per_s)
         });
         println!(
@@ -619,11 +638,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             m.learner_cpu_ms / m.standalone.cpu_ms
         );
     }
-    match &peer {
-        Some(p) => println!(
+    for p in &peers {
+        println!(
             "the same loop as one PyTorch process (bench/e2e_loop.py, {} torch threads): {:.1} env \
-             steps/s, {:.1} updates/s; \"vs PyTorch loop\" is wsc's env steps/s over this loop's",
+             steps/s, {:.1} updates/s",
             p.threads, p.env_steps_per_s, p.updates_per_s
+        );
+    }
+    match peer {
+        Some(p) => println!(
+            "\"vs PyTorch loop\" is wsc's env steps/s over the fastest PyTorch loop's ({} torch threads)",
+            p.threads
         ),
         None => println!("the PyTorch loop was skipped (--no-baseline)"),
     }
@@ -633,7 +658,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
          included) on a batch the replay served, after the loop stopped, with the same threads \
          (wall-clock {})",
         rows.iter()
-            .map(|(n, m)| format!("{:.1} ms with {n} actor(s)", m.standalone.wall_ms))
+            .map(|(n, m)| format!(
+                "{:.1} ms on {} torch thread(s) with {n} actor(s)",
+                m.standalone.wall_ms, m.standalone.threads
+            ))
             .collect::<Vec<_>>()
             .join(", ")
     );
