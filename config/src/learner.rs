@@ -28,7 +28,7 @@ pub struct LearnerConfig {
     #[serde(with = "crate::seconds")]
     pub wait_log_every_s: Duration,
     /// Torch's intra-op threads for the updates. 0 (the default) chooses on the CPU by timing the update
-    /// on one thread and on every core before training: every core only where that is at least 1.5x
+    /// on one thread and on every core before training: every core only where that is at least 1.4x
     /// faster, since a team that returns less takes more from the actors sharing the cores than it
     /// gives the learner.
     pub torch_threads: i32,

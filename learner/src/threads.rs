@@ -5,9 +5,11 @@
 //! do not (bf16 products on AVX512-BF16 or AMX leave the update to many small kernels, each ending in
 //! a barrier), a second thread shortens the update a little while taking a whole core from the actors,
 //! the replay and the router that share the machine in a local run. Measured on a 2-core Zen 5 EPYC
-//! (`bench/RESULTS.md`, "Intra-op threads chosen by timing"): the bf16 update took about 9 ms on one
-//! thread and 7-8 ms on two, and the whole loop ran faster with one. On CPUs with fp32 products only,
-//! two threads made the update 1.5-1.9x faster and the loop faster with them.
+//! (`bench/RESULTS.md`, "Intra-op threads chosen by timing"): with the learner's sleeping OpenMP
+//! workers two threads ran the bf16 update at 0.6x the speed of one, and even spinning ones, up to 1.6x
+//! faster alone, left the whole loop slower than one thread did. On the fp32-only CPUs measured, two
+//! threads made the update 1.5-1.6x faster, and on one of them the loop was measured faster with two.
+//! The timing runs under the process's own wait policy, the one its updates will run under.
 
 use std::time::Instant;
 
@@ -16,7 +18,7 @@ use wsc_config::sac::SacConfig;
 use wsc_models::sac::{Sac, SacBatch, SacError};
 
 /// The team must make the update at least this much faster than one thread to be chosen.
-pub const MIN_SPEEDUP: f64 = 1.5;
+pub const MIN_SPEEDUP: f64 = 1.4;
 
 /// Timed updates per setting and round, after the warm-up ones.
 const UPDATES: usize = 6;
