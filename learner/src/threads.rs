@@ -6,8 +6,8 @@
 //! a barrier), a second thread shortens the update a little while taking a whole core from the actors,
 //! the replay and the router that share the machine in a local run. Measured on a 2-core Zen 5 EPYC
 //! (`bench/RESULTS.md`, "Intra-op threads chosen by timing"): with the learner's sleeping OpenMP
-//! workers two threads ran the bf16 update at 0.6x the speed of one, and even spinning ones, up to 1.6x
-//! faster alone, left the whole loop slower than one thread did. On the fp32-only CPUs measured, two
+//! workers two threads ran the bf16 update at 0.5-0.7x the speed of one in most timings, and even
+//! spinning ones, up to 1.6x faster alone, left the whole loop slower than one thread did. On the fp32-only CPUs measured, two
 //! threads made the update 1.5-1.6x faster, and on one of them the loop was measured faster with two.
 //! The timing runs under the process's own wait policy, the one its updates will run under.
 
@@ -15,6 +15,7 @@ use std::time::Instant;
 
 use tch::{Device, Kind, Tensor};
 use wsc_config::sac::SacConfig;
+use wsc_models::metrics::median;
 use wsc_models::sac::{Sac, SacBatch, SacError};
 
 /// The team must make the update at least this much faster than one thread to be chosen.
@@ -70,19 +71,17 @@ pub fn choose(
         one.push(time_updates(&mut sac, &batch, 1)?);
         team.push(time_updates(&mut sac, &batch, all)?);
     }
-    let (one_ms, all_ms) = (median(&mut one), median(&mut team));
-    let threads = if one_ms / all_ms >= MIN_SPEEDUP {
-        all
-    } else {
-        1
-    };
-    tch::set_num_threads(threads);
-    Ok(ThreadChoice {
-        threads,
+    let mut choice = ThreadChoice {
+        threads: 1,
         all,
-        one_ms,
-        all_ms,
-    })
+        one_ms: median(&mut one),
+        all_ms: median(&mut team),
+    };
+    if choice.speedup() >= MIN_SPEEDUP {
+        choice.threads = all;
+    }
+    tch::set_num_threads(choice.threads);
+    Ok(choice)
 }
 
 /// Milliseconds per update on `threads` threads, warm-up excluded.
@@ -107,11 +106,6 @@ fn scratch_batch(n: i64, input_dim: i64, action_dim: i64) -> SacBatch {
         rewards: -Tensor::rand([n, 1], options),
         next_inputs: Tensor::randn([n, input_dim], options),
     }
-}
-
-fn median(values: &mut [f64]) -> f64 {
-    values.sort_by(f64::total_cmp);
-    values[values.len() / 2]
 }
 
 #[cfg(test)]

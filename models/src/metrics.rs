@@ -1,4 +1,10 @@
-//! Disentanglement metrics.
+//! Disentanglement metrics, and the median the timings report.
+
+/// The middle value (the upper one of an even count); sorts `values`.
+pub fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
+}
 
 /// Pearson correlation of two equally long series; NaN when either is constant.
 pub fn pearson(x: &[f64], y: &[f64]) -> f64 {

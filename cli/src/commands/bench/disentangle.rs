@@ -8,7 +8,8 @@ use rand::{Rng, SeedableRng};
 use wsc_config::precision::PrecisionChoice;
 use wsc_models::cpu::{Bf16Work, ResolvePrecision};
 
-use super::baseline::{median, torch_baseline, BaselineArgs};
+use super::baseline::{torch_baseline, BaselineArgs};
+use wsc_models::metrics::median;
 
 #[derive(Debug, clap::Args)]
 pub struct DisentangleArgs {

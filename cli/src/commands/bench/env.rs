@@ -8,7 +8,8 @@ use anyhow::{bail, Context};
 use rand::{Rng, SeedableRng};
 use wsc_envs::{scene, Env, Family, Task};
 
-use super::baseline::{median, python_interpreter, run_baseline, tempfile_dir, BaselineArgs};
+use super::baseline::{python_interpreter, run_baseline, tempfile_dir, BaselineArgs};
+use wsc_models::metrics::median;
 
 #[derive(Debug, clap::Args)]
 pub struct EnvArgs {

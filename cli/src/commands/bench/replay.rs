@@ -12,7 +12,7 @@ use wsc_proto::messages::{ActorId, Episode, SampleKind, SampleRequest, IMAGE_BYT
 use wsc_proto::WireMessage;
 use wsc_replay::replay::{Insert, Replay};
 
-use super::baseline::median;
+use wsc_models::metrics::median;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

@@ -16,7 +16,8 @@ use wsc_models::sac::Sac;
 use wsc_proto::messages::{SampleReply, TransitionBatch};
 use wsc_proto::WireMessage;
 
-use super::baseline::{median, torch_baseline, BaselineArgs};
+use super::baseline::{torch_baseline, BaselineArgs};
+use wsc_models::metrics::median;
 
 const SCRIPT: &str = include_str!("../../../../bench/sac_update.py");
 /// Untimed updates before the timed ones.
