@@ -2,8 +2,8 @@
 //! update on one thread and on every core, on a scratch copy of the networks, before training starts.
 //!
 //! A team of threads pays for itself only when the update's matrix products dominate it. Where they
-//! do not (bf16 products on AVX512-BF16 or AMX leave the update to many small kernels, each ending in
-//! a barrier), a second thread shortens the update a little while taking a whole core from the actors,
+//! do not (bf16 products on AVX512-BF16 leave the update to many small kernels, each ending in a
+//! barrier; AMX is not measured), a second thread shortens the update a little while taking a whole core from the actors,
 //! the replay and the router that share the machine in a local run. Measured on a 2-core Zen 5 EPYC
 //! (`bench/RESULTS.md`, "Intra-op threads chosen by timing"): with the learner's sleeping OpenMP
 //! workers two threads ran the bf16 update at 0.5-0.7x the speed of one in most timings, and even
