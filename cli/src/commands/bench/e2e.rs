@@ -61,6 +61,11 @@ pub struct Args {
     /// the fastest [default: every core, what its users run].
     #[arg(long, value_delimiter = ',', value_name = "N")]
     peer_threads: Vec<usize>,
+    /// Rounds, each wsc's loop at every actor count and the PyTorch loop (first in even rounds), so
+    /// that a machine whose speed drifts between minutes moves both sides of a round's ratio; the
+    /// summary is the median ratio over the rounds.
+    #[arg(long, default_value_t = 1)]
+    rounds: usize,
     /// The baseline: the same loop as one PyTorch process (`bench/e2e_loop.py`), timed with the same
     /// warm-up, settling time and window after wsc's rows.
     #[command(flatten)]
@@ -74,6 +79,37 @@ struct Peer {
     env_steps_per_s: f64,
     updates_per_s: f64,
     threads: f64,
+}
+
+/// One round: wsc's loop at each actor count, then the PyTorch loop at each thread count.
+struct Round {
+    rows: Vec<(usize, Measured)>,
+    peers: Vec<Peer>,
+}
+
+impl Round {
+    /// wsc's env steps/s over this round's fastest PyTorch loop's.
+    fn versus(&self, m: &Measured) -> Option<f64> {
+        self.peers
+            .iter()
+            .map(|p| p.env_steps_per_s)
+            .max_by(f64::total_cmp)
+            .map(|p| m.env_steps_per_s / p)
+    }
+}
+
+/// "1.23x (1.01x-1.50x)": the median and the range of `ratios`.
+fn spread(ratios: &[f64]) -> String {
+    if ratios.is_empty() {
+        return "-".to_string();
+    }
+    let mut sorted = ratios.to_vec();
+    let median = wsc_models::metrics::median(&mut sorted);
+    format!(
+        "{median:.2}x ({:.2}x-{:.2}x)",
+        sorted[0],
+        sorted[sorted.len() - 1]
+    )
 }
 
 /// Runs `bench/e2e_loop.py` with this run's task, batch, update-to-data ratio, warm-up and relabelling,
@@ -393,7 +429,7 @@ fn measure_one(
     // `wsc bench vae`'s), whatever the run file says.
     let run_config = &RunConfig {
         vae: wsc_config::vae::OnlineVaeConfig {
-            online: false,
+            online: wsc_config::vae::OnlineChoice::Set(false),
             ..run_config.vae.clone()
         },
         ..run_config.clone()
@@ -582,25 +618,43 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             bin.join("wsc-actor").display()
         );
     }
-    let mut rows = Vec::new();
-    for &n in &args.actors {
-        rows.push((n, measure_one(&args, &run_config, n, bin)?));
+    if args.rounds == 0 {
+        bail!("--rounds must be at least 1");
     }
-    let mut peers = Vec::new();
-    if !args.baseline.skip {
-        let every_core = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let threads = if args.peer_threads.is_empty() {
-            vec![every_core]
-        } else {
-            args.peer_threads.clone()
-        };
-        for t in threads {
-            peers.push(run_peer(&args, &run_config, t)?);
+    let every_core = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let peer_threads = if args.peer_threads.is_empty() {
+        vec![every_core]
+    } else {
+        args.peer_threads.clone()
+    };
+    let mut rounds = Vec::new();
+    for round in 1..=args.rounds {
+        if args.rounds > 1 {
+            eprintln!("round {round} of {}", args.rounds);
         }
+        // Even rounds time the PyTorch loop first, so neither side always runs later in a drift.
+        let peers_first = round % 2 == 0;
+        let mut peers = Vec::new();
+        let time_peers = |peers: &mut Vec<Peer>| -> anyhow::Result<()> {
+            if !args.baseline.skip {
+                for &t in &peer_threads {
+                    peers.push(run_peer(&args, &run_config, t)?);
+                }
+            }
+            Ok(())
+        };
+        if peers_first {
+            time_peers(&mut peers)?;
+        }
+        let mut rows = Vec::new();
+        for &n in &args.actors {
+            rows.push((n, measure_one(&args, &run_config, n, bin)?));
+        }
+        if !peers_first {
+            time_peers(&mut peers)?;
+        }
+        rounds.push(Round { rows, peers });
     }
-    let peer = peers
-        .iter()
-        .max_by(|a, b| a.env_steps_per_s.total_cmp(&b.env_steps_per_s));
     println!(
         "end to end: router + replay + learner + N actor processes ({}), {} config {}, {:.0} s window \
          after warm-up and {:.0} s settling, OpenMP wait policy {}",
@@ -612,7 +666,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         wsc_models::openmp::wait_policy()
     );
     println!(
-        "{:>6} {:>12} {:>12} {:>10} {:>10} {:>16} {:>14} {:>14} {:>9}",
+        "{:>5} {:>6} {:>12} {:>12} {:>10} {:>10} {:>16} {:>14} {:>14} {:>9}",
+        "round",
         "actors",
         "env steps/s",
         "updates/s",
@@ -623,47 +678,89 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "alone CPU ms",
         "loop/alone"
     );
-    for (n, m) in &rows {
-        let versus = peer.map_or("-".to_string(), |p| {
-            format!("{:.2}x", m.env_steps_per_s / p.env_steps_per_s)
-        });
+    for (i, round) in rounds.iter().enumerate() {
+        for (n, m) in &round.rows {
+            let versus = round
+                .versus(m)
+                .map_or("-".to_string(), |r| format!("{r:.2}x"));
+            println!(
+                "{:>5} {n:>6} {:>12.1} {:>12.1} {:>10.0} {:>10.0} {versus:>16} {:>14.1} {:>14.1} {:>8.2}x",
+                i + 1,
+                m.env_steps_per_s,
+                m.updates_per_s,
+                m.env_steps,
+                m.updates,
+                m.learner_cpu_ms,
+                m.standalone.cpu_ms,
+                m.learner_cpu_ms / m.standalone.cpu_ms
+            );
+        }
+    }
+    for (i, round) in rounds.iter().enumerate() {
+        for p in &round.peers {
+            println!(
+                "round {}: the same loop as one PyTorch process (bench/e2e_loop.py, {} torch threads): \
+                 {:.1} env steps/s, {:.1} updates/s",
+                i + 1,
+                p.threads,
+                p.env_steps_per_s,
+                p.updates_per_s
+            );
+        }
+    }
+    if args.baseline.skip {
+        println!("the PyTorch loop was skipped (--no-baseline)");
+    } else {
         println!(
-            "{n:>6} {:>12.1} {:>12.1} {:>10.0} {:>10.0} {versus:>16} {:>14.1} {:>14.1} {:>8.2}x",
-            m.env_steps_per_s,
-            m.updates_per_s,
-            m.env_steps,
-            m.updates,
-            m.learner_cpu_ms,
-            m.standalone.cpu_ms,
-            m.learner_cpu_ms / m.standalone.cpu_ms
+            "\"vs PyTorch loop\" is wsc's env steps/s over the fastest PyTorch loop's of the same round"
         );
     }
-    for p in &peers {
-        println!(
-            "the same loop as one PyTorch process (bench/e2e_loop.py, {} torch threads): {:.1} env \
-             steps/s, {:.1} updates/s",
-            p.threads, p.env_steps_per_s, p.updates_per_s
-        );
+    if args.rounds > 1 {
+        for &n in &args.actors {
+            let per_round = |f: &dyn Fn(&Round, &Measured) -> Option<f64>| -> Vec<f64> {
+                rounds
+                    .iter()
+                    .flat_map(|r| {
+                        r.rows
+                            .iter()
+                            .filter(|(k, _)| *k == n)
+                            .map(move |(_, m)| (r, m))
+                    })
+                    .filter_map(|(r, m)| f(r, m))
+                    .collect()
+            };
+            let versus = per_round(&|r, m| r.versus(m));
+            let loop_alone = per_round(&|_, m| Some(m.learner_cpu_ms / m.standalone.cpu_ms));
+            println!(
+                "{n} actor(s), median over {} rounds: {} against the PyTorch loop, learner CPU in \
+                 the loop {:.2}x alone ({})",
+                args.rounds,
+                spread(&versus),
+                wsc_models::metrics::median(&mut loop_alone.clone()),
+                loop_alone
+                    .iter()
+                    .map(|x| format!("{x:.2}x"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
     }
-    match peer {
-        Some(p) => println!(
-            "\"vs PyTorch loop\" is wsc's env steps/s over the fastest PyTorch loop's ({} torch threads)",
-            p.threads
-        ),
-        None => println!("the PyTorch loop was skipped (--no-baseline)"),
-    }
+    let standalone: Vec<String> = rounds
+        .iter()
+        .flat_map(|r| &r.rows)
+        .map(|(n, m)| {
+            format!(
+                "{:.1} ms on {} torch thread(s) with {n} actor(s)",
+                m.standalone.wall_ms, m.standalone.threads
+            )
+        })
+        .collect();
     println!(
         "learner CPU ms: CPU per update of the learner's update thread, its OpenMP workers and its \
          prefetch thread in the window; alone: the same update ({STANDALONE_UPDATES} of them, decode \
          included) on a batch the replay served, after the loop stopped, with the same threads \
          (wall-clock {})",
-        rows.iter()
-            .map(|(n, m)| format!(
-                "{:.1} ms on {} torch thread(s) with {n} actor(s)",
-                m.standalone.wall_ms, m.standalone.threads
-            ))
-            .collect::<Vec<_>>()
-            .join(", ")
+        standalone.join(", ")
     );
     Ok(ExitCode::SUCCESS)
 }
