@@ -62,16 +62,18 @@ for seed in "${seeds[@]}"; do
       say "$name: done ($summary)"
       continue
     fi
-    # quick.toml with this seed for the replay, the learner and the actors, and the learner's arithmetic
-    # fixed at fp32: `auto` would take bf16 on a CPU with native bf16, and the seeds of one method run on
-    # whichever machines the sessions get.
+    # quick.toml with this seed for the replay, the learner and the actors, the learner's arithmetic
+    # fixed at fp32 (`auto` would take bf16 on a CPU with native bf16, and the seeds of one method run on
+    # whichever machines the sessions get), and every method's VAE trained online, as the grid's runs
+    # have had it from the start (quick.toml's `auto` keeps WSC's fixed).
     config="$repo/runs/$name.toml"
     mkdir -p "$repo/runs"
     sed -e "s/^\[replay\]$/[replay]\nseed = $seed/" -e "s/^\[learner\]$/[learner]\nseed = $seed/" \
       -e "s/^\[actor\]$/[actor]\nseed = $seed/" -e 's/^\[sac\]$/[sac]\nprecision = "f32"/' \
-      deploy/configs/quick.toml >"$config"
+      -e 's/^online = "auto"$/online = true/' deploy/configs/quick.toml >"$config"
     grep -c "^seed = $seed$" "$config" | grep -qx 3 || { say "could not set the seeds in $config"; exit 1; }
     grep -qx 'precision = "f32"' "$config" || { say "could not set the precision in $config"; exit 1; }
+    grep -qx 'online = true' "$config" || { say "could not set [vae] online in $config"; exit 1; }
     say "$name: starting (or resuming) at budget $budget"
     run="$repo/runs/$name"
     # Every start of the run, with the code it started on, one "COMMIT TIME" line each: a resumed run

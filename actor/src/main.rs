@@ -79,7 +79,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         state_dir: args.state_dir,
         max_episodes: args.max_episodes,
         method: run.method,
-        online_vae: run.vae.online,
+        online_vae: run.vae_online(),
         actor: run.actor,
         sac: run.sac,
         network: args.network,

@@ -275,7 +275,7 @@ pub enum InvalidBaseline {
     Power(f64),
     #[error("skewfit.density_samples must be at least 1")]
     NoDensitySamples,
-    #[error("method {0} trains its VAE on skewed replay images, so it needs [vae] online = true")]
+    #[error("method {0} trains its VAE on skewed replay images, so it needs [vae] online = true or \"auto\"")]
     SkewWithoutOnlineVae(&'static str),
     #[error("skewfit-pred.weight is {0}; the prediction loss's weight must be finite and above 0")]
     PredictionWeight(f64),

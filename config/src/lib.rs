@@ -142,12 +142,18 @@ impl RunConfig {
         config.skewfit.validate()?;
         config.skewfit_pred.validate()?;
         config.skewfit_dr.validate()?;
-        if config.method.skews_replay() && !config.vae.online {
+        if config.method.skews_replay() && !config.vae_online() {
             return Err(
                 baselines::InvalidBaseline::SkewWithoutOnlineVae(config.method.name()).into(),
             );
         }
         Ok(config)
+    }
+
+    /// Whether the observation VAE trains on replay images in phase 2 (`[vae] online` resolved for
+    /// the run's method).
+    pub fn vae_online(&self) -> bool {
+        self.vae.online.resolve(self.method.goals_in_vae_space())
     }
 
     /// The configuration as a run file (every key with its value), for `--print-config`; reading the
@@ -252,6 +258,29 @@ mod tests {
             err.contains("custom_schedule_3") && err.contains("custom_schedule_2"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn online_auto_trains_the_vae_for_the_baselines_only() {
+        let dir = tempfile::tempdir().unwrap();
+        for method in method::SUPPORTED {
+            let text = format!("method = \"{}\"\n[vae]\nonline = \"auto\"\n", method.name());
+            let config = RunConfig::load(Some(&write(&dir, &text))).unwrap();
+            assert_eq!(config.vae_online(), method != Method::Wsc, "{text}");
+            assert_eq!(RunConfig::parse(&config.to_toml()), Ok(config.clone()));
+            for online in [true, false] {
+                let set = RunConfig {
+                    vae: OnlineVaeConfig {
+                        online: vae::OnlineChoice::Set(online),
+                        ..config.vae.clone()
+                    },
+                    ..config.clone()
+                };
+                assert_eq!(set.vae_online(), online);
+            }
+        }
+        let err = refused(&dir, "[vae]\nonline = \"sometimes\"\n");
+        assert!(err.contains("online"), "{err}");
     }
 
     #[test]

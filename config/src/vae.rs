@@ -10,8 +10,10 @@ use serde::{Deserialize, Serialize};
 pub struct OnlineVaeConfig {
     /// Train the VAE on replay images in phase 2, as the reference does for every method (the
     /// replay server trains it beside the images and re-encodes what it stores with each version);
-    /// `false` keeps the phase-1 VAE for the whole run.
-    pub online: bool,
+    /// `false` keeps the phase-1 VAE for the whole run; `"auto"` trains it for the baselines, whose
+    /// goals and rewards live in its space, and keeps it for WSC, whose goals and rewards are the
+    /// disentangled encoder's (see [`OnlineChoice`]).
+    pub online: OnlineChoice,
     /// Batches per epoch: `auto` is the reference's for the task family (Push `custom_schedule_2`,
     /// Pickup and Door `custom_schedule`).
     pub schedule: ScheduleChoice,
@@ -32,13 +34,45 @@ pub struct OnlineVaeConfig {
 impl Default for OnlineVaeConfig {
     fn default() -> Self {
         Self {
-            online: true,
+            online: OnlineChoice::Set(true),
             schedule: ScheduleChoice::Auto,
             epoch_env_steps: 500,
             batch_size: 128,
             lr: 1e-3,
             beta: None,
             max_behind_batches: 1000,
+        }
+    }
+}
+
+/// `online` as the run file says it: `true`, `false` or `"auto"`.
+///
+/// `"auto"` is for short runs such as compose's default: there WSC's policy learns faster on the
+/// phase-1 VAE, because every version the online VAE serves moves the observation latents the policy
+/// and critics were fitted on (push1 at 40,000 env steps, `results/training.md`), while its goals and
+/// rewards never depend on the VAE. The baselines' goals, rewards and (Skew-Fit's) skew are the VAE's
+/// own, so they keep training it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum OnlineChoice {
+    Set(bool),
+    Auto(AutoKeyword),
+}
+
+/// The string `"auto"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AutoKeyword {
+    Auto,
+}
+
+impl OnlineChoice {
+    /// Whether the VAE trains online, for a method whose goals do (`goals_in_vae`) or do not live in
+    /// the VAE's space.
+    pub fn resolve(self, goals_in_vae: bool) -> bool {
+        match self {
+            Self::Set(online) => online,
+            Self::Auto(AutoKeyword::Auto) => goals_in_vae,
         }
     }
 }

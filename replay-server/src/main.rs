@@ -37,12 +37,16 @@ struct Args {
     #[arg(long, value_name = "N")]
     latent_dim: Option<u32>,
     /// The phase-1 observation VAE (`wsc vae` output), which this server trains on replay images when
-    /// the run file's `[vae] online` is true (the default).
+    /// the run file's `[vae] online` says so for its method (by default it does).
     #[arg(long, value_name = "DIR")]
     vae: Option<PathBuf>,
     /// Print the effective run configuration (every section, defaults filled in) as TOML and exit.
     #[arg(long)]
     print_config: bool,
+    /// Print whether this run trains the VAE online (`true` or `false`: `[vae] online` resolved for
+    /// the run's method) and exit.
+    #[arg(long)]
+    print_vae_online: bool,
     #[command(flatten)]
     network: NetworkArgs,
 }
@@ -60,7 +64,11 @@ fn run(args: Args) -> anyhow::Result<()> {
         print!("{}", run.to_toml());
         return Ok(());
     }
-    let online_vae = run.vae.online.then(|| OnlineVaeOptions {
+    if args.print_vae_online {
+        println!("{}", run.vae_online());
+        return Ok(());
+    }
+    let online_vae = run.vae_online().then(|| OnlineVaeOptions {
         pretrained: args.vae,
         config: run.vae.clone(),
         skewfit: run.skewfit.clone(),
