@@ -110,7 +110,12 @@ fn set_torch_threads(
     } else if device.is_cuda() {
         tracing::info!(threads = tch::get_num_threads(), %openmp_wait, "torch threads");
     } else {
-        let all = tch::get_num_threads();
+        let all = wsc_models::openmp::default_intra_op_threads();
+        if all <= 1 {
+            tch::set_num_threads(1);
+            tracing::info!(%openmp_wait, "torch threads: 1, the only core (nothing to time)");
+            return Ok(());
+        }
         tracing::info!("timing the update on 1 and {all} threads to choose the team");
         let choice = crate::threads::choose(input_dim, action_dim, sac, config.batch_size, all)
             .context("timing the update to choose torch threads")?;

@@ -74,6 +74,21 @@ pub fn intra_op_threads() -> i32 {
     tch::get_num_threads()
 }
 
+/// The team libtorch starts a process with: `OMP_NUM_THREADS` when it names a count, else the CPUs
+/// this process may run on. Unlike [`intra_op_threads`] it does not change when something in the
+/// process has set the pool's size, so a choice between one thread and every core still sees every
+/// core when an earlier service in the same process (a benchmark's previous round) chose one.
+pub fn default_intra_op_threads() -> i32 {
+    let from_env = std::env::var("OMP_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.split(',').next()?.trim().parse::<i32>().ok())
+        .filter(|&n| n > 0);
+    from_env.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map_or(1, |n| i32::try_from(n.get()).unwrap_or(i32::MAX))
+    })
+}
+
 /// Undoes [`wait_passively`]'s setting for a program this process starts, so it runs with the
 /// defaults its own users have; a policy the user set is left as it is.
 pub fn restore_for_child(command: &mut std::process::Command) {
@@ -119,6 +134,19 @@ mod tests {
         };
         assert_eq!(probe(None), "PASSIVE (wsc's default)");
         assert_eq!(probe(Some("ACTIVE")), "ACTIVE");
+    }
+
+    #[test]
+    fn the_default_team_does_not_follow_the_pool_size_set_since() {
+        let cores = std::thread::available_parallelism().unwrap().get();
+        let want = match std::env::var("OMP_NUM_THREADS") {
+            Ok(v) => v.split(',').next().unwrap().trim().parse().unwrap(),
+            Err(_) => cores as i32,
+        };
+        let before = tch::get_num_threads();
+        tch::set_num_threads(1);
+        assert_eq!(default_intra_op_threads(), want);
+        tch::set_num_threads(before);
     }
 
     #[test]
