@@ -111,14 +111,15 @@ fn set_torch_threads(
         tracing::info!(threads = tch::get_num_threads(), %openmp_wait, "torch threads");
     } else {
         let all = wsc_models::openmp::default_intra_op_threads();
-        if all <= 1 {
-            tch::set_num_threads(1);
+        if all > 1 {
+            tracing::info!("timing the update on 1 and {all} threads to choose the team");
+        }
+        let choice = crate::threads::choose(input_dim, action_dim, sac, config.batch_size, all)
+            .context("timing the update to choose torch threads")?;
+        if choice.all <= 1 {
             tracing::info!(%openmp_wait, "torch threads: 1, the only core (nothing to time)");
             return Ok(());
         }
-        tracing::info!("timing the update on 1 and {all} threads to choose the team");
-        let choice = crate::threads::choose(input_dim, action_dim, sac, config.batch_size, all)
-            .context("timing the update to choose torch threads")?;
         tracing::info!(
             threads = choice.threads,
             one_thread_ms = format!("{:.2}", choice.one_ms),

@@ -333,6 +333,13 @@ struct Measured {
     standalone: Standalone,
 }
 
+impl Measured {
+    /// The learner's CPU per update in the loop over the same update's alone (issue 25's bound).
+    fn loop_over_alone(&self) -> f64 {
+        self.learner_cpu_ms / self.standalone.cpu_ms
+    }
+}
+
 /// Updates timed after the loop has stopped, on a batch the replay served in the loop.
 const STANDALONE_UPDATES: usize = 100;
 
@@ -692,7 +699,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 m.updates,
                 m.learner_cpu_ms,
                 m.standalone.cpu_ms,
-                m.learner_cpu_ms / m.standalone.cpu_ms
+                m.loop_over_alone()
             );
         }
     }
@@ -717,20 +724,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     if args.rounds > 1 {
         for &n in &args.actors {
-            let per_round = |f: &dyn Fn(&Round, &Measured) -> Option<f64>| -> Vec<f64> {
-                rounds
-                    .iter()
-                    .flat_map(|r| {
-                        r.rows
-                            .iter()
-                            .filter(|(k, _)| *k == n)
-                            .map(move |(_, m)| (r, m))
-                    })
-                    .filter_map(|(r, m)| f(r, m))
-                    .collect()
-            };
-            let versus = per_round(&|r, m| r.versus(m));
-            let loop_alone = per_round(&|_, m| Some(m.learner_cpu_ms / m.standalone.cpu_ms));
+            let measured: Vec<(&Round, &Measured)> = rounds
+                .iter()
+                .flat_map(|r| {
+                    r.rows
+                        .iter()
+                        .filter(|(k, _)| *k == n)
+                        .map(move |(_, m)| (r, m))
+                })
+                .collect();
+            let versus: Vec<f64> = measured.iter().filter_map(|(r, m)| r.versus(m)).collect();
+            let loop_alone: Vec<f64> = measured.iter().map(|(_, m)| m.loop_over_alone()).collect();
             println!(
                 "{n} actor(s), median over {} rounds: {} against the PyTorch loop, learner CPU in \
                  the loop {:.2}x alone ({})",
