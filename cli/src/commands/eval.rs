@@ -7,6 +7,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
@@ -19,6 +20,9 @@ use wsc_plots::{LineFigure, Reference, Series};
 
 use super::curves::{distance_label, EvalCurve};
 use super::latent_vs_true::LatentVsTrue;
+
+/// How often a long evaluation says how far it is.
+const PROGRESS_LOG_EVERY: Duration = Duration::from_secs(30);
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -125,7 +129,16 @@ fn evaluate(
     let (mut finals, mut means, mut initial) = (Vec::new(), Vec::new(), 0.0);
     let mut distances = Vec::new();
     let (g, layout) = (agent.goal_dim(), agent.goal_layout());
+    let mut logged = Instant::now();
     for i in 0..n {
+        if logged.elapsed() >= PROGRESS_LOG_EVERY {
+            let so_far = finals.iter().sum::<f64>() / i as f64;
+            tracing::info!(
+                "{i} of {n} episodes; mean final goal distance so far {so_far:.4}, before acting {:.4}",
+                initial / i as f64
+            );
+            logged = Instant::now();
+        }
         let (_, latent) = agent.observe(&images[i * bytes..(i + 1) * bytes]);
         let goal = Goal {
             latent,
