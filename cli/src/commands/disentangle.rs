@@ -42,7 +42,7 @@ pub struct Args {
     /// Write a checkpoint every this many iterations.
     #[arg(long, default_value_t = 5000)]
     checkpoint_every: u64,
-    /// Torch intra-op threads [default: all cores].
+    /// Torch intra-op threads [default: OMP_NUM_THREADS when set, else all cores].
     #[arg(long)]
     threads: Option<i32>,
     /// Arithmetic of the convolutions and products: `auto` is bf16 where the CPU has native bf16 (AMX

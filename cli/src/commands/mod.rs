@@ -16,13 +16,10 @@ pub mod monitor;
 pub mod router;
 pub mod vae;
 
-/// Sets torch's intra-op threads to `threads`, or to every core when not given, and returns the count.
+/// Sets torch's intra-op threads to `threads`, or when not given to the team libtorch would start with
+/// (`OMP_NUM_THREADS` when set, else every CPU this process may use), and returns the count.
 pub fn set_torch_threads(threads: Option<i32>) -> i32 {
-    let threads = threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get() as i32)
-            .unwrap_or(1)
-    });
+    let threads = threads.unwrap_or_else(wsc_models::openmp::default_intra_op_threads);
     tch::set_num_threads(threads);
     threads
 }

@@ -50,7 +50,7 @@ pub struct Args {
     /// Seed of the initial weights, the held-out split, the batches and the latent noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Torch intra-op threads [default: all cores].
+    /// Torch intra-op threads [default: OMP_NUM_THREADS when set, else all cores].
     #[arg(long)]
     threads: Option<i32>,
     /// Where to train: auto (a CUDA GPU when libtorch sees one), cpu or cuda.

@@ -19,7 +19,8 @@ pub struct DisentangleArgs {
     /// Factors K (all labelled), as in push1.
     #[arg(long, default_value_t = 4)]
     factors: usize,
-    /// Torch intra-op threads for both implementations [default: all cores].
+    /// Torch intra-op threads for both implementations [default: OMP_NUM_THREADS when set, else all
+    /// cores].
     #[arg(long)]
     threads: Option<i32>,
     #[command(flatten)]

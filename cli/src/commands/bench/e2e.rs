@@ -58,7 +58,8 @@ pub struct Args {
     #[arg(long, value_name = "DIR", default_value = "runs/bench-e2e")]
     out: PathBuf,
     /// Torch threads of the PyTorch loop, comma-separated, one run each; "vs PyTorch loop" is against
-    /// the fastest [default: every core, what its users run].
+    /// the fastest [default: the team torch starts with, what its users run: OMP_NUM_THREADS when set,
+    /// else every core].
     #[arg(long, value_delimiter = ',', value_name = "N")]
     peer_threads: Vec<usize>,
     /// Rounds, each wsc's loop at every actor count and the PyTorch loop (first in even rounds), so
@@ -628,9 +629,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.rounds == 0 {
         bail!("--rounds must be at least 1");
     }
-    let every_core = std::thread::available_parallelism().map_or(1, |n| n.get());
     let peer_threads = if args.peer_threads.is_empty() {
-        vec![every_core]
+        vec![wsc_models::openmp::default_intra_op_threads().max(1) as usize]
     } else {
         args.peer_threads.clone()
     };

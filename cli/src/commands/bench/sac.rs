@@ -28,7 +28,8 @@ pub struct Args {
     /// Transitions per update.
     #[arg(long, default_value_t = 1024)]
     batch: u32,
-    /// Torch intra-op threads for both implementations [default: all cores].
+    /// Torch intra-op threads for both implementations [default: OMP_NUM_THREADS when set, else all
+    /// cores].
     #[arg(long)]
     threads: Option<i32>,
     /// Timed updates per implementation (after 5 warm-up updates).

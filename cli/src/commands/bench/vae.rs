@@ -13,7 +13,8 @@ pub struct VaeArgs {
     /// Timed steps per implementation (after 5 warm-up steps).
     #[arg(long, default_value_t = 50)]
     iters: usize,
-    /// Torch intra-op threads for both implementations [default: all cores].
+    /// Torch intra-op threads for both implementations [default: OMP_NUM_THREADS when set, else all
+    /// cores].
     #[arg(long)]
     threads: Option<i32>,
     /// Latent size (WSC's observation VAE 256; rlkit's baselines 4 on Push, 16 on Pickup and Door).
