@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -14,9 +14,6 @@ use wsc_models::disentangle::{
 use wsc_models::rank_pairing::RankPairingConfig;
 
 use wsc_plots::{ImageGrid, LegendCorner, LineFigure, Reference, RgbView, Series, Tile};
-
-/// How often progress is logged when there is no terminal to draw the bar on.
-const PROGRESS_LOG_EVERY: Duration = Duration::from_secs(30);
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -194,7 +191,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 // Without a terminal (compose's log, CI, nohup) the bar is hidden, and evaluations
                 // may be minutes apart, so progress goes to the log instead.
                 let (since, from) = *logged.get_or_insert((Instant::now(), iteration));
-                if bar.is_hidden() && since.elapsed() >= PROGRESS_LOG_EVERY {
+                if bar.is_hidden() && since.elapsed() >= super::PROGRESS_LOG_EVERY {
                     let rate =
                         iteration.saturating_sub(from) as f64 / since.elapsed().as_secs_f64();
                     let left_s = args.iters.saturating_sub(iteration) as f64 / rate;

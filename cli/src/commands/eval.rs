@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
@@ -20,9 +20,6 @@ use wsc_plots::{LineFigure, Reference, Series};
 
 use super::curves::{distance_label, EvalCurve};
 use super::latent_vs_true::LatentVsTrue;
-
-/// How often a long evaluation says how far it is.
-const PROGRESS_LOG_EVERY: Duration = Duration::from_secs(30);
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -131,7 +128,7 @@ fn evaluate(
     let (g, layout) = (agent.goal_dim(), agent.goal_layout());
     let mut logged = Instant::now();
     for i in 0..n {
-        if logged.elapsed() >= PROGRESS_LOG_EVERY {
+        if logged.elapsed() >= super::PROGRESS_LOG_EVERY {
             let so_far = finals.iter().sum::<f64>() / i as f64;
             tracing::info!(
                 "{i} of {n} episodes; mean final goal distance so far {so_far:.4}, before acting {:.4}",

@@ -630,7 +630,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         bail!("--rounds must be at least 1");
     }
     let peer_threads = if args.peer_threads.is_empty() {
-        vec![wsc_models::openmp::default_intra_op_threads().max(1) as usize]
+        vec![wsc_models::openmp::default_intra_op_threads() as usize]
     } else {
         args.peer_threads.clone()
     };
